@@ -1,0 +1,255 @@
+"""User-facing entry points: :func:`setup` a problem, :func:`simulate` a scene.
+
+``setup`` turns a scene and discretisation choices into a :class:`Problem`: the static
+:class:`~jaxsph.model.Model`, the initial :class:`~jaxsph.model.State` and the differentiable
+:class:`~jaxsph.model.Params`. ``simulate`` runs it forward and returns a :class:`Result`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import JaxsphError
+from .integrators import DEFAULT_INTEGRATOR, get_integrator
+from .kernels import DEFAULT_KERNEL, get_kernel
+from .model import Model, Params, State, get_dtype, make_model
+from .operators import CORRECTIONS
+from .particles import ParticleSet, jittered, lattice
+from .scenes import Scene, get_scene
+from .schemes import DEFAULT_SCHEME, get_scheme
+from .solver import Rollout, check_cfl, integrate, rollout, warm_up
+
+DEFAULT_RATIO = 1.3
+DEFAULT_CFL = 0.9
+DEFAULT_PARTICLES = 200
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_state(state: State) -> None:
+    """Refuse NaN/infinite values and negative depths (host check on concrete arrays)."""
+    h, q = (np.asarray(v) for v in state)
+    if not (np.all(np.isfinite(h)) and np.all(np.isfinite(q))):
+        raise JaxsphError("the state contains NaN or infinite values")
+    if np.any(h < 0):
+        i = int(np.argmin(h))
+        raise JaxsphError(f"negative depth in the state: h[{i}] = {h[i]:.3e}")
+
+
+def check_params(params: Params, n: int) -> None:
+    z = np.asarray(params.topography)
+    if z.shape != (n,):
+        raise JaxsphError(f"topography must have one value per particle ({n}), got shape {z.shape}")
+    if not np.all(np.isfinite(z)):
+        raise JaxsphError("topography contains NaN or infinite values")
+    if np.any(z < 0):
+        raise JaxsphError(
+            f"topography must be non-negative (min Z = {z.min():.3e}); the scheme needs "
+            "H = h + Z > 0 where wet, so shift the datum so that min Z >= 0"
+        )
+    width = float(np.asarray(params.kernel_width))
+    if not (math.isfinite(width) and width > 0):
+        raise JaxsphError(f"kernel width must be positive and finite, got {width}")
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A scene discretised: static model, initial state, differentiable parameters."""
+
+    scene: Scene
+    model: Model
+    state0: State
+    params: Params
+    ratio: float
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.model.particles.x
+
+    @property
+    def w(self) -> np.ndarray:
+        return self.model.particles.w
+
+    def tendency(self, state: State | None = None, params: Params | None = None):
+        """``dh/dt``, ``dq/dt`` and CFL rate at a state (default: the initial one)."""
+        state = self.state0 if state is None else state
+        params = self.params if params is None else params
+        return self.model.tendency(state, self.model.freeze(params))
+
+    def rollout(self, n_steps: int, state: State | None = None, params: Params | None = None,
+                **options) -> Rollout:
+        """Differentiable ``lax.scan`` rollout (see :func:`jaxsph.solver.rollout`)."""
+        state = self.state0 if state is None else state
+        params = self.params if params is None else params
+        if all(_is_concrete(v) for v in (*state, *params)):
+            check_state(state)
+            check_params(params, self.model.n)
+        if "cfl" in options:
+            check_cfl(options["cfl"])
+        return rollout(self.model, state, params, n_steps, **options)
+
+
+def make_particles(scene: Scene, n_particles: int, jitter: float = 0.0, seed: int = 0) -> ParticleSet:
+    if jitter == 0:
+        return lattice(n_particles, scene.domain)
+    return jittered(n_particles, scene.domain, jitter=jitter, seed=seed)
+
+
+def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DEFAULT_SCHEME,
+          kernel=DEFAULT_KERNEL, ratio: float = DEFAULT_RATIO, jitter: float = 0.0, seed: int = 0,
+          flux="hll", correction="m1", max_ratio: float | None = None, dtype="float64",
+          particles: ParticleSet | None = None) -> Problem:
+    """Discretise ``scene`` on ``n_particles`` interior particles.
+
+    ``ratio = l / dx`` sets the kernel width ``l`` (``dx = L / N``); the neighbourhood is built
+    for ``max_ratio`` (default ``ratio``), the widest kernel the problem will be asked to use.
+    """
+    scene = get_scene(scene)
+    get_scheme(scheme)
+    get_kernel(kernel)
+    dtype = get_dtype(dtype)
+    if correction not in CORRECTIONS:
+        raise JaxsphError(f"unknown correction {correction!r}; choose one of: {', '.join(CORRECTIONS)}")
+    ratio = float(ratio)
+    if not (math.isfinite(ratio) and ratio > 0):
+        raise JaxsphError(f"kernel ratio l/dx must be positive, got {ratio}")
+    max_ratio = ratio if max_ratio is None else float(max_ratio)
+    if max_ratio < ratio:
+        raise JaxsphError(f"max_ratio ({max_ratio}) must be at least ratio ({ratio})")
+    if particles is None:
+        particles = make_particles(scene, n_particles, jitter, seed)
+    dx = particles.mean_spacing
+    model = make_model(particles, scheme, scene.left, scene.right, kernel=kernel,
+                       max_width=max_ratio * dx, flux=flux, correction=correction,
+                       topography_fn=scene.topography, g=scene.g, dtype=dtype)
+    z = np.asarray(scene.topography(particles.x), dtype=np.float64)
+    h0, q0 = scene.initial(particles.x, z.astype(dtype), np.dtype(dtype).type)
+    state0 = State(jnp.asarray(h0, dtype), jnp.asarray(q0, dtype))
+    params = Params(jnp.asarray(z, dtype), jnp.asarray(ratio * dx, dtype))
+    check_params(params, particles.n)
+    return Problem(scene, model, state0, params, ratio)
+
+
+@dataclass
+class Result:
+    """Outcome of :func:`simulate`. Arrays are NumPy, over the interior particles (sorted)."""
+
+    scene: str
+    scheme: str
+    integrator: str
+    kernel: str
+    ratio: float
+    jitter: float
+    x: np.ndarray
+    w: np.ndarray
+    h: np.ndarray
+    q: np.ndarray
+    Z: np.ndarray
+    t: float
+    steps: int
+    residual: float
+    converged: bool | None
+    wall_time: float
+    compile_time: float
+    times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    history_h: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    history_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def n(self) -> int:
+        return int(self.x.size)
+
+    @property
+    def H(self) -> np.ndarray:
+        return self.h + self.Z
+
+    @property
+    def u(self) -> np.ndarray:
+        return np.where(self.h > 0, self.q / np.where(self.h > 0, self.h, 1.0), 0.0)
+
+    def exact(self, t: float | None = None):
+        """Exact ``(h, q)`` at the particles (``None`` if the scene has none)."""
+        sc = get_scene(self.scene)
+        if sc.exact is None:
+            return None
+        return sc.exact(self.x, self.Z, self.t if t is None else t)
+
+    def l1_error(self) -> float:
+        """``(1/L) sum_i w_i |h_i - h_exact(x_i)|``."""
+        ref = self.exact()
+        if ref is None:
+            raise JaxsphError(f"scene {self.scene!r} has no exact solution")
+        return float(np.sum(self.w * np.abs(self.h - ref[0])) / np.sum(self.w))
+
+    def save_npz(self, path) -> None:
+        np.savez(
+            path, x=self.x, w=self.w, h=self.h, q=self.q, Z=self.Z, t=np.float64(self.t),
+            steps=np.int64(self.steps), residual=np.float64(self.residual),
+            times=self.times, history_h=self.history_h, history_q=self.history_q,
+            scene=self.scene, scheme=self.scheme, integrator=self.integrator, kernel=self.kernel,
+            ratio=np.float64(self.ratio), jitter=np.float64(self.jitter),
+        )
+
+
+def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DEFAULT_CFL,
+        dt=None, steady_tol=None, save_every=None, progress=False, chunk_steps=2000) -> Result:
+    """Run a :class:`Problem` forward (see :func:`simulate`)."""
+    scene = problem.scene
+    get_integrator(integrator)
+    check_cfl(cfl)
+    if t_final is None:
+        t_final = scene.t_final
+        if scene.kind == "steady" and steady_tol is None:
+            steady_tol = scene.steady_tol
+    check_state(problem.state0)
+    compile_start = time.perf_counter()
+    warm_up(problem.model, problem.state0, problem.params, integrator=integrator, dt=dt)
+    compile_time = time.perf_counter() - compile_start
+    out = integrate(problem.model, problem.state0, problem.params, float(t_final),
+                    integrator=integrator, cfl=cfl, dt=dt, steady_tol=steady_tol,
+                    save_every=save_every, chunk_steps=chunk_steps, progress=progress,
+                    label=scene.name)
+    model = problem.model
+    hist_h = np.stack([f.h for f in out.frames]) if save_every else np.zeros((0, model.n))
+    hist_q = np.stack([f.q for f in out.frames]) if save_every else np.zeros((0, model.n))
+    return Result(
+        scene=scene.name, scheme=model.scheme.name,
+        integrator=integrator if isinstance(integrator, str) else getattr(integrator, "__name__", "custom"),
+        kernel=model.kernel.name, ratio=problem.ratio, jitter=model.particles.jitter,
+        x=np.asarray(model.particles.x), w=np.asarray(model.particles.w),
+        h=np.asarray(out.state.h, dtype=np.float64), q=np.asarray(out.state.q, dtype=np.float64),
+        Z=np.asarray(problem.params.topography, dtype=np.float64), t=out.t, steps=out.steps,
+        residual=out.residual, converged=out.converged, wall_time=out.wall_time,
+        compile_time=compile_time, times=out.times if save_every else np.zeros(0),
+        history_h=hist_h, history_q=hist_q,
+    )
+
+
+def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DEFAULT_SCHEME,
+             integrator=DEFAULT_INTEGRATOR, kernel=DEFAULT_KERNEL, ratio: float = DEFAULT_RATIO,
+             jitter: float = 0.0, seed: int = 0, t_final: float | None = None,
+             cfl: float = DEFAULT_CFL, dt: float | None = None, flux="hll", correction="m1",
+             steady_tol: float | None = None, save_every: float | None = None,
+             progress: bool = False, dtype="float64") -> Result:
+    """Simulate a named scene and return a :class:`Result`.
+
+    Steady scenes run until the residual (see :mod:`jaxsph.solver`) falls below the scene's
+    tolerance (``steady_tol`` overrides it) or until their maximum time; giving ``t_final``
+    runs to exactly that time instead. Other scenes stop at their reference time unless
+    ``t_final`` is given. ``save_every`` (seconds) keeps frames in ``history_h/q``.
+    """
+    problem = setup(scene, n_particles, scheme=scheme, kernel=kernel, ratio=ratio, jitter=jitter,
+                    seed=seed, flux=flux, correction=correction, dtype=dtype)
+    return run(problem, integrator=integrator, t_final=t_final, cfl=cfl, dt=dt,
+               steady_tol=steady_tol, save_every=save_every, progress=progress)
+
+
+__all__ = ["Problem", "Result", "setup", "simulate", "run", "check_state", "check_params"]

@@ -1,0 +1,125 @@
+"""Boundary conditions, imposed through ghost particles (DESIGN section 5).
+
+A ghost layer at least one support radius wide lies beyond each end of the domain. Ghost
+*positions* are mirror images of the interior particles (``x_g = 2a - x_m``), or shifted copies
+(``x_g = x_m - L``) for periodic boundaries, so every interior particle sees a full kernel and
+the uniform lattice continues as a lattice through the boundary. Each ghost remembers its
+*source*: the interior particle it mirrors or copies.
+
+Ghost *states* are recomputed from the interior at every stage (``src`` is the ghost's source
+particle, ``edge`` the interior particle at that end); ghost topography is fixed once:
+
+=============== ========================= ================================== ===============
+condition       depth ``h_g``             discharge ``q_g``                  topography
+=============== ========================= ================================== ===============
+wall            ``h_src``                 ``-q_src``                         ``Z_src``
+periodic        ``h_src``                 ``q_src``                          ``Z_src``
+transmissive    ``h_src``                 ``q_src``                          scene ``Z(x_g)``
+inflow ``q_in`` ``h_src``                 ``q_in``                           scene ``Z(x_g)``
+outflow ``h_o`` ``h_o`` (``h_src`` if the ``q_src``                          scene ``Z(x_g)``
+                edge particle is
+                supercritical)
+=============== ========================= ================================== ===============
+
+The wall mirrors the topography as well as the water: the reflected state is then the exact
+mirror image, so wall fluxes cancel pairwise (mass is conserved) and a lake at rest stays at
+rest next to the wall whatever the bottom does there. Open boundaries take the topography
+beyond the domain from the scene (DESIGN section 5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+
+from ._errors import JaxsphError
+
+
+def _supercritical(h, q, g):
+    """Froude number ``|u| / sqrt(g h)`` at least 1 (dry counts as subcritical)."""
+    return q * q >= g * h * h * h
+
+
+@dataclass(frozen=True)
+class Wall:
+    """Reflecting wall: mirror depth and topography, reverse the discharge."""
+
+    name = "wall"
+    uses_scene_topography = False
+
+    def ghost(self, h_src, q_src, h_edge, q_edge, g):
+        return h_src, -q_src
+
+
+@dataclass(frozen=True)
+class Periodic:
+    """Periodic: ghosts are copies of the particles at the other end."""
+
+    name = "periodic"
+    uses_scene_topography = False
+
+    def ghost(self, h_src, q_src, h_edge, q_edge, g):
+        return h_src, q_src
+
+
+@dataclass(frozen=True)
+class Transmissive:
+    """Zero-gradient (free) boundary: mirror depth and discharge."""
+
+    name = "transmissive"
+    uses_scene_topography = True
+
+    def ghost(self, h_src, q_src, h_edge, q_edge, g):
+        return h_src, q_src
+
+
+@dataclass(frozen=True)
+class Inflow:
+    """Imposed discharge ``q_in`` (subcritical inflow): depth taken from the interior."""
+
+    discharge: float
+    name = "inflow"
+    uses_scene_topography = True
+
+    def ghost(self, h_src, q_src, h_edge, q_edge, g):
+        return h_src, jnp.full_like(q_src, self.discharge)
+
+
+@dataclass(frozen=True)
+class Outflow:
+    """Imposed depth ``h_out`` while the flow at the edge particle is subcritical.
+
+    When the edge particle is supercritical (``|u| >= sqrt(g h)``) no condition may be imposed
+    and the boundary becomes free (zero gradient).
+    """
+
+    depth: float
+    name = "outflow"
+    uses_scene_topography = True
+
+    def ghost(self, h_src, q_src, h_edge, q_edge, g):
+        free = _supercritical(h_edge, q_edge, g)
+        return jnp.where(free, h_src, self.depth), q_src
+
+
+BOUNDARIES = {
+    "wall": Wall,
+    "periodic": Periodic,
+    "transmissive": Transmissive,
+    "inflow": Inflow,
+    "outflow": Outflow,
+}
+
+
+def check_pair(left, right) -> None:
+    """Periodicity is a property of both ends at once."""
+    if isinstance(left, Periodic) != isinstance(right, Periodic):
+        raise JaxsphError("periodic boundaries must be periodic at both ends")
+    for bc in (left, right):
+        if not isinstance(bc, tuple(BOUNDARIES.values())):
+            raise JaxsphError(
+                f"unknown boundary condition {bc!r}; use one of: {', '.join(BOUNDARIES)}"
+            )
+        if isinstance(bc, Outflow) and not bc.depth >= 0:
+            raise JaxsphError(f"outflow depth must be non-negative, got {bc.depth}")

@@ -1,0 +1,145 @@
+"""Exact solutions used as references (NumPy, float64).
+
+* Lake at rest: ``h = max(H0 - Z, 0)``, ``q = 0``.
+* Steady flow over a bump (Goutal & Maurel 1997; Delestre et al. 2013, SWASHES section 3.1):
+  constant discharge ``q`` and Bernoulli's relation ``q^2 / (2 g h^2) + h + Z = E``, i.e. the
+  cubic ``h^3 + (Z - E) h^2 + q^2/(2g) = 0`` solved branch by branch around the critical depth
+  ``h_c = (q^2/g)^(1/3)``:
+
+  - subcritical: ``E`` from the outflow depth, subcritical root everywhere;
+  - transcritical without shock: critical at the crest, ``E = 3/2 h_c + Z_max``, subcritical
+    upstream and supercritical downstream of the crest;
+  - transcritical with shock: as above up to the hydraulic jump at ``x_s``, subcritical with
+    ``E`` from the outflow depth beyond; ``x_s`` where the supercritical depth ``h_1`` and the
+    subcritical depth ``h_2`` are conjugate, ``h_2 = h_1/2 (sqrt(1 + 8 q^2/(g h_1^3)) - 1)``.
+
+* Dam breaks on a flat bottom (Stoker 1957; Ritter 1892; SWASHES section 4.1): a rarefaction
+  ``h = (2 c_l - (x - x0)/t)^2 / (9 g)``, then for a wet right side a constant state ``h_m`` and
+  a shock of speed ``s = h_m u_m / (h_m - h_r)``, where ``h_m`` solves
+  ``2 (c_l - c_m) = (h_m - h_r) sqrt(g (h_m + h_r) / (2 h_m h_r))``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _bisect(fun, lo, hi, iterations=200):
+    """Vectorised bisection for a sign change of ``fun`` on ``[lo, hi]``."""
+    lo = np.array(lo, dtype=np.float64)
+    hi = np.array(hi, dtype=np.float64)
+    f_lo = fun(lo)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        f_mid = fun(mid)
+        same = np.sign(f_mid) == np.sign(f_lo)
+        lo = np.where(same, mid, lo)
+        f_lo = np.where(same, f_mid, f_lo)
+        hi = np.where(same, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def lake_at_rest(Z, level):
+    """Depth of a lake with free surface ``level`` over topography ``Z`` (dry where ``Z >= level``)."""
+    Z = np.asarray(Z, dtype=np.float64)
+    return np.maximum(level - Z, 0.0), np.zeros_like(Z)
+
+
+def critical_depth(q, g):
+    return (q * q / g) ** (1.0 / 3.0)
+
+
+def bernoulli_depth(Z, q, energy, g, branch):
+    """Root of ``q^2/(2 g h^2) + h + Z = E`` on the ``"sub"`` or ``"super"`` critical branch."""
+    Z = np.asarray(Z, dtype=np.float64)
+    hc = critical_depth(q, g)
+
+    def excess(h):
+        return q * q / (2 * g * h * h) + h + Z - energy
+
+    if branch == "sub":
+        return _bisect(excess, np.full_like(Z, hc), np.full_like(Z, energy - Z.min() + hc + 1.0))
+    return _bisect(excess, np.full_like(Z, 1e-12 * hc), np.full_like(Z, hc))
+
+
+def conjugate_depth(h1, q, g):
+    """Depth after a hydraulic jump from depth ``h1`` at discharge ``q``."""
+    froude2 = q * q / (g * h1**3)
+    return 0.5 * h1 * (np.sqrt(1 + 8 * froude2) - 1)
+
+
+def bump_subcritical(x, Z, q, h_out, g, z_out=0.0):
+    energy = q * q / (2 * g * h_out**2) + h_out + z_out
+    return bernoulli_depth(Z, q, energy, g, "sub"), np.full_like(np.asarray(Z, float), q)
+
+
+def bump_transcritical(x, Z, q, g, x_crest, z_crest):
+    x = np.asarray(x, dtype=np.float64)
+    energy = 1.5 * critical_depth(q, g) + z_crest
+    # At the crest both branches meet at h_c; clip Z to the crest for round-off safety.
+    Zc = np.minimum(np.asarray(Z, dtype=np.float64), z_crest)
+    h = np.where(x <= x_crest, bernoulli_depth(Zc, q, energy, g, "sub"),
+                 bernoulli_depth(Zc, q, energy, g, "super"))
+    return h, np.full_like(x, q)
+
+
+def shock_position(topography, q, h_out, g, x_crest, z_crest, x_end, z_out=0.0):
+    """Jump position ``x_s`` in ``(x_crest, x_end)`` for the bump with shock."""
+    e_up = 1.5 * critical_depth(q, g) + z_crest
+    e_down = q * q / (2 * g * h_out**2) + h_out + z_out
+
+    def mismatch(xs):
+        zs = np.minimum(topography(xs), z_crest)
+        h1 = bernoulli_depth(zs, q, e_up, g, "super")
+        h2 = bernoulli_depth(zs, q, e_down, g, "sub")
+        return conjugate_depth(h1, q, g) - h2
+
+    # Downstream of the crest the subcritical branch exists only where
+    # E_down - Z(x) >= 3/2 h_c; the jump lies between that point and the outflow.
+    z_limit = e_down - 1.5 * critical_depth(q, g)
+    x_min = float(_bisect(lambda xs: topography(xs) - z_limit, np.array([x_crest]),
+                          np.array([x_end]), iterations=100)[0])
+    lo = np.array([x_min])
+    hi = np.array([x_end])
+    return float(_bisect(mismatch, lo, hi, iterations=100)[0])
+
+
+def bump_shock(x, Z, q, h_out, g, x_crest, z_crest, x_shock, z_out=0.0):
+    x = np.asarray(x, dtype=np.float64)
+    Zc = np.minimum(np.asarray(Z, dtype=np.float64), z_crest)
+    e_up = 1.5 * critical_depth(q, g) + z_crest
+    e_down = q * q / (2 * g * h_out**2) + h_out + z_out
+    h = np.where(
+        x <= x_crest,
+        bernoulli_depth(Zc, q, e_up, g, "sub"),
+        np.where(x < x_shock, bernoulli_depth(Zc, q, e_up, g, "super"),
+                 bernoulli_depth(Zc, q, e_down, g, "sub")),
+    )
+    return h, np.full_like(x, q)
+
+
+def dam_break(x, t, h_left, h_right, x_dam, g):
+    """Stoker (``h_right > 0``) or Ritter (``h_right = 0``) dam break at time ``t > 0``."""
+    x = np.asarray(x, dtype=np.float64)
+    c_l = np.sqrt(g * h_left)
+    if h_right > 0:
+        def mismatch(hm):
+            return 2 * (c_l - np.sqrt(g * hm)) - (hm - h_right) * np.sqrt(
+                g * (hm + h_right) / (2 * hm * h_right))
+        h_m = float(_bisect(mismatch, np.array([h_right]), np.array([h_left]))[0])
+        c_m = np.sqrt(g * h_m)
+        u_m = 2 * (c_l - c_m)
+        shock = x_dam + h_m * u_m / (h_m - h_right) * t
+        fan_end = x_dam + (u_m - c_m) * t
+    else:
+        h_m = u_m = 0.0
+        fan_end = shock = x_dam + 2 * c_l * t
+    xi = (x - x_dam) / t
+    h_fan = (2 * c_l - xi) ** 2 / (9 * g)
+    u_fan = 2.0 / 3.0 * (xi + c_l)
+    fan = (x >= x_dam - c_l * t) & (x <= fan_end)
+    middle = (x > fan_end) & (x <= shock)
+    h = np.where(x < x_dam - c_l * t, h_left,
+                 np.where(fan, h_fan, np.where(middle, h_m, h_right)))
+    u = np.where(fan, u_fan, np.where(middle, u_m, 0.0))
+    return h, h * u

@@ -1,0 +1,180 @@
+"""The semi-discrete model: state, differentiable parameters, static configuration.
+
+* :class:`State` ``(h, q)`` at the interior particles: what time stepping advances.
+* :class:`Params` ``(topography, kernel_width)``: what gradients are taken with respect to.
+* :class:`Model`: everything static (particles, neighbourhood, scheme, flux, kernel, boundary
+  conditions, gravity, dtype). It is never traced; functions close over it.
+
+``Model.tendency(state, frozen)`` evaluates ``dU/dt`` with :class:`Frozen` holding what depends
+on the parameters only (pair weights and extended topography), computed once per rollout by
+``Model.freeze(params)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import JaxsphError
+from .boundaries import check_pair
+from .fluxes import get_flux
+from .kernels import Kernel, get_kernel
+from .neighbours import Neighbourhood, build, check_capacity
+from .operators import PairOperator, fv_operator, sph_operator
+from .particles import ParticleSet
+from .schemes import Scheme, Tendency, fields, get_scheme
+
+
+class State(NamedTuple):
+    """Depth ``h`` and discharge ``q = h u`` at the interior particles."""
+
+    h: jnp.ndarray
+    q: jnp.ndarray
+
+
+class Params(NamedTuple):
+    """Differentiable parameters: topography at the interior particles and kernel width ``l``."""
+
+    topography: jnp.ndarray
+    kernel_width: jnp.ndarray
+
+
+class Frozen(NamedTuple):
+    """Parameter-dependent, time-independent data of one rollout."""
+
+    operator: PairOperator
+    topography: jnp.ndarray  # extended (ghosts + interior)
+
+
+DTYPES = {"float64": jnp.float64, "float32": jnp.float32}
+
+
+def get_dtype(name):
+    if name in DTYPES.values():
+        return name
+    try:
+        return DTYPES[str(name)]
+    except KeyError:
+        raise JaxsphError(f"unknown dtype {name!r}; choose float64 or float32") from None
+
+
+def _raise_overflow(support, capacity):
+    if float(support) > float(capacity) * (1 + 1e-12):
+        raise JaxsphError(
+            f"kernel support {float(support):.6g} is wider than the neighbourhood capacity "
+            f"{float(capacity):.6g}; rebuild with a larger max_ratio"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """Static configuration of a discretisation (see the module docstring)."""
+
+    particles: ParticleSet
+    neighbourhood: Neighbourhood
+    scheme: Scheme
+    flux: Callable
+    kernel: Kernel
+    correction: str
+    left: object
+    right: object
+    ghost_topography: tuple  # scene Z at (left, right) ghost positions
+    g: float = 9.81
+    dtype: object = jnp.float64
+
+    @property
+    def n(self) -> int:
+        return self.particles.n
+
+    # -- parameter-dependent, time-independent -------------------------------------------
+    def check_width(self, width) -> None:
+        """Refuse a kernel reaching past the neighbourhood (on the host when possible)."""
+        if self.scheme.weights != "sph":
+            return
+        support = self.kernel.kappa * width
+        try:
+            value = float(support)
+        except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+            jax.debug.callback(_raise_overflow, support, self.neighbourhood.radius)
+            return
+        check_capacity(self.neighbourhood, value)
+
+    def operator(self, width) -> PairOperator:
+        if self.scheme.weights == "fv":
+            return fv_operator(self.neighbourhood, self.dtype)
+        self.check_width(width)
+        return sph_operator(self.neighbourhood, self.kernel, width, self.correction, self.dtype)
+
+    def extended_topography(self, topography):
+        nb = self.neighbourhood
+        z_left, z_right = self.ghost_topography
+        left = z_left if self.left.uses_scene_topography else topography[nb.left_source]
+        right = z_right if self.right.uses_scene_topography else topography[nb.right_source]
+        return jnp.concatenate([jnp.asarray(left, self.dtype), topography, jnp.asarray(right, self.dtype)])
+
+    def freeze(self, params: Params) -> Frozen:
+        return Frozen(self.operator(params.kernel_width), self.extended_topography(params.topography))
+
+    # -- time-dependent ---------------------------------------------------------------------
+    def extend(self, state: State):
+        """Depth and discharge over the extended set, ghosts from the boundary conditions."""
+        nb = self.neighbourhood
+        h, q = state
+        h_l, q_l = self.left.ghost(h[nb.left_source], q[nb.left_source], h[0], q[0], self.g)
+        h_r, q_r = self.right.ghost(h[nb.right_source], q[nb.right_source], h[-1], q[-1], self.g)
+        return jnp.concatenate([h_l, h, h_r]), jnp.concatenate([q_l, q, q_r])
+
+    def tendency(self, state: State, frozen: Frozen) -> Tendency:
+        """``dh/dt``, ``dq/dt`` and the CFL rate at the interior particles."""
+        h_ext, q_ext = self.extend(state)
+        f = fields(h_ext, q_ext, frozen.topography, self.g)
+        return self.scheme.tendency(f, frozen.operator, self.g, self.flux)
+
+
+def make_model(
+    particles: ParticleSet,
+    scheme="wb",
+    left=None,
+    right=None,
+    *,
+    kernel="wendland-c2",
+    max_width: float,
+    flux="hll",
+    correction="m1",
+    topography_fn: Callable | None = None,
+    g: float = 9.81,
+    dtype="float64",
+) -> Model:
+    """Assemble a :class:`Model`; ``max_width`` is the largest kernel width it must support."""
+    scheme = get_scheme(scheme)
+    kernel = get_kernel(kernel)
+    dtype = get_dtype(dtype)
+    check_pair(left, right)
+    if scheme.weights == "fv":
+        nb = build(particles, left, right, offsets=1)
+    else:
+        nb = build(particles, left, right, radius=kernel.kappa * float(max_width))
+    if topography_fn is None:
+        def topography_fn(x):
+            return np.zeros_like(x)
+    z_ghost = (
+        np.asarray(topography_fn(nb.left_ghost_x), dtype=np.float64),
+        np.asarray(topography_fn(nb.right_ghost_x), dtype=np.float64),
+    )
+    return Model(
+        particles=particles,
+        neighbourhood=nb,
+        scheme=scheme,
+        flux=get_flux(flux),
+        kernel=kernel,
+        correction=correction,
+        left=left,
+        right=right,
+        ghost_topography=z_ghost,
+        g=float(g),
+        dtype=dtype,
+    )

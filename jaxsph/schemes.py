@@ -1,0 +1,254 @@
+"""Space discretisations: the right-hand side ``dU_i/dt`` of each scheme (DESIGN section 2).
+
+All schemes share one pattern: per stencil row ``k`` they evaluate a two-point flux for every
+pair ``(a, a + k)`` once, form the pair terms ``T`` seen from the left and from the right
+particle, and collect them with :func:`jaxsph.operators.pair_sum`. Notation: ``P(H) = g H^2/2``,
+``X = h / H`` the water volume fraction, ``H = h + Z`` the free surface.
+
+``wb`` (default; exactly balanced on any particle set, wet/dry included)::
+
+    dh_i/dt = - sum_j 2 w_j X_ij F^H_ij Psi_ij
+    dq_i/dt = - sum_j 2 w_j X_ij (F^Hu_ij - P(H_i)) Psi_ij
+
+with ``F`` the flux of the flat system ``Phi = (H, Hu)`` and ``X_ij`` upwind in ``F^H``. At a lake
+at rest every pair term is exactly zero.
+
+``poster`` (faithful reconstruction of the poster's source discretisation)::
+
+    dq_i/dt = - sum_j 2 w_j X_ij F^Hu_ij Psi_ij + s_i
+    s_i     = g sum_j w_j (hZ)_ij Psi_ij - 2 g Xbar_i H_i sum_j w_j (Z_ij - Ztilde_i) Psi_ij
+    (hZ)_ij = X_ij (1 - X_ij) H_ij^2,  Z_ij = (1 - X_ij) H_ij,  Ztilde_i = (1 - X_i) H_i
+    Xbar_i  = sum_j w_j X_ij^2 Psi_ij / (2 sum_j w_j (X_ij - X_i) Psi_ij)
+
+Guard (documented behaviour): where the denominator of ``Xbar_i`` is at round-off level,
+``|den| <= POSTER_GUARD * sum_j w_j |Psi_ij|`` (X locally constant, e.g. every flat-bottom
+region), ``Xbar_i := X_i``. There the scheme leaves the residual ``-g H^2 X^2 S_i`` with
+``S_i = sum_j w_j Psi_ij``: zero on the lattice, not on disordered particles.
+
+``naive``: HLL on the physical system ``(h, q)`` with the source
+``-g h_i sum_j w_j (Z_j - Z_i) Psi_ij``; consistent but not well balanced.
+
+``hydrostatic`` (Audusse et al. 2004, per pair): ``Z* = max(Z_i, Z_j)``,
+``h*_k = max(0, H_k - Z*)``, physical flux of ``(h*, h* u)``, momentum in difference form::
+
+    dq_i/dt = - sum_j 2 w_j (F^q_ij - P(h*_i) - q_i u_i) Psi_ij
+
+which equals DESIGN's ``F^q + g/2 (h_i^2 - h*_i^2) - (q_i^2/h_i + g h_i^2/2)``, written so
+that a pair at rest gives an exact zero.
+
+``fv``: the hydrostatic pair terms with nearest-neighbour finite-volume weights on the Voronoi
+cells, i.e. first-order finite volumes with hydrostatic reconstruction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+import jax.numpy as jnp
+
+from ._errors import JaxsphError
+from .fluxes import max_speed, wave_speeds
+from .operators import PairOperator, abs_pair_sum, pair_sum
+
+#: depth below which the velocity ``q/h`` is taken as zero (metres)
+DRY_DEPTH = 1e-10
+#: relative size of the poster's ``Xbar`` denominator below which it counts as zero
+POSTER_GUARD = 1e-12
+
+
+class Fields(NamedTuple):
+    """Per-particle quantities over the extended (ghost + interior) set."""
+
+    h: jnp.ndarray
+    q: jnp.ndarray
+    Z: jnp.ndarray
+    H: jnp.ndarray
+    u: jnp.ndarray
+    c: jnp.ndarray
+    X: jnp.ndarray
+
+
+def _safe_sqrt(v):
+    """``sqrt(max(v, 0))`` with a finite gradient at 0 (double-where)."""
+    pos = v > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, v, 1.0)), 0.0)
+
+
+def _safe_divide(a, b, ok):
+    return jnp.where(ok, a / jnp.where(ok, b, 1.0), 0.0)
+
+
+def fields(h, q, Z, g) -> Fields:
+    """``H = h + Z``, ``u = q/h`` (0 when dry), ``c = sqrt(g h)``, ``X = h/H`` (0 when ``h = 0``)."""
+    H = h + Z
+    return Fields(
+        h=h,
+        q=q,
+        Z=Z,
+        H=H,
+        u=_safe_divide(q, h, h > DRY_DEPTH),
+        c=_safe_sqrt(g * h),
+        X=_safe_divide(h, H, H > 0),
+    )
+
+
+def _rows(f: Fields, offsets: int, n: int):
+    """Left and right fields of the pairs ``(a, a + k)`` for each row ``k``."""
+    m = n + offsets
+    left = Fields(*(v[:m] for v in f))
+    return [(left, Fields(*(v[k : k + m] for v in f))) for k in range(1, offsets + 1)]
+
+
+def _pressure(H, g):
+    return 0.5 * g * H * H
+
+
+def upwind(mass_flux, left, right):
+    """Upwind value with respect to the mass flux; the mean where the flux is exactly zero."""
+    return jnp.where(mass_flux > 0, left, jnp.where(mass_flux < 0, right, 0.5 * (left + right)))
+
+
+def flat_flux(L: Fields, R: Fields, g, flux):
+    """Flux of the flat system ``Phi = (H, H u)``, speeds from the physical depth."""
+    s_l, s_r = wave_speeds(L.u, L.c, R.u, R.c)
+    hu_l, hu_r = L.H * L.u, R.H * R.u
+    f_l = (hu_l, hu_l * L.u + _pressure(L.H, g))
+    f_r = (hu_r, hu_r * R.u + _pressure(R.H, g))
+    mass, mom = flux((L.H, hu_l), (R.H, hu_r), f_l, f_r, s_l, s_r)
+    return mass, mom, max_speed(s_l, s_r)
+
+
+def physical_flux(h_l, u_l, h_r, u_r, g, flux):
+    """Flux of the physical system ``U = (h, h u)``."""
+    c_l, c_r = _safe_sqrt(g * h_l), _safe_sqrt(g * h_r)
+    s_l, s_r = wave_speeds(u_l, c_l, u_r, c_r)
+    q_l, q_r = h_l * u_l, h_r * u_r
+    f_l = (q_l, q_l * u_l + _pressure(h_l, g))
+    f_r = (q_r, q_r * u_r + _pressure(h_r, g))
+    mass, mom = flux((h_l, q_l), (h_r, q_r), f_l, f_r, s_l, s_r)
+    return mass, mom, max_speed(s_l, s_r)
+
+
+class Tendency(NamedTuple):
+    """``dh/dt``, ``dq/dt`` at the interior particles and the CFL rate
+    ``sum_j 2 w_j |Psi_ij| lambda_ij`` (``dt <= CFL / max rate``)."""
+
+    dh: jnp.ndarray
+    dq: jnp.ndarray
+    rate: jnp.ndarray
+
+
+def _rate(op, speeds):
+    return 2.0 * abs_pair_sum(op, speeds)
+
+
+def wb(f: Fields, op: PairOperator, g, flux) -> Tendency:
+    mass, mom_l, mom_r, lam = [], [], [], []
+    for L, R in _rows(f, op.offsets, op.n):
+        f_h, f_hu, speed = flat_flux(L, R, g, flux)
+        x = upwind(f_h, L.X, R.X)
+        mass.append(x * f_h)
+        mom_l.append(x * (f_hu - _pressure(L.H, g)))
+        mom_r.append(x * (f_hu - _pressure(R.H, g)))
+        lam.append(speed)
+    return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
+
+
+def poster(f: Fields, op: PairOperator, g, flux) -> Tendency:
+    K, n = op.offsets, op.n
+    mass, mom, hz, dz_l, dz_r, x2, dx_l, dx_r, ones, lam = ([] for _ in range(10))
+    for L, R in _rows(f, K, n):
+        f_h, f_hu, speed = flat_flux(L, R, g, flux)
+        x = upwind(f_h, L.X, R.X)
+        big_h = upwind(f_h, L.H, R.H)
+        z_pair = (1.0 - x) * big_h
+        mass.append(x * f_h)
+        mom.append(x * f_hu)
+        hz.append(x * (1.0 - x) * big_h * big_h)
+        dz_l.append(z_pair - (1.0 - L.X) * L.H)
+        dz_r.append(z_pair - (1.0 - R.X) * R.H)
+        x2.append(x * x)
+        dx_l.append(x - L.X)
+        dx_r.append(x - R.X)
+        ones.append(jnp.ones_like(x))
+        lam.append(speed)
+    X_i = f.X[K : K + n]
+    H_i = f.H[K : K + n]
+    numerator = pair_sum(op, x2, x2)
+    denominator = 2.0 * pair_sum(op, dx_l, dx_r)
+    scale = abs_pair_sum(op, ones)
+    x_bar = jnp.where(
+        jnp.abs(denominator) > POSTER_GUARD * scale,
+        numerator / jnp.where(jnp.abs(denominator) > POSTER_GUARD * scale, denominator, 1.0),
+        X_i,
+    )
+    source = g * pair_sum(op, hz, hz) - 2.0 * g * x_bar * H_i * pair_sum(op, dz_l, dz_r)
+    return Tendency(
+        -2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom, mom) + source, _rate(op, lam)
+    )
+
+
+def naive(f: Fields, op: PairOperator, g, flux) -> Tendency:
+    K, n = op.offsets, op.n
+    mass, mom, dz_l, dz_r, lam = [], [], [], [], []
+    for L, R in _rows(f, K, n):
+        f_h, f_q, speed = physical_flux(L.h, L.u, R.h, R.u, g, flux)
+        mass.append(f_h)
+        mom.append(f_q)
+        dz_l.append(R.Z - L.Z)
+        dz_r.append(L.Z - R.Z)
+        lam.append(speed)
+    h_i = f.h[K : K + n]
+    source = -g * h_i * pair_sum(op, dz_l, dz_r)
+    return Tendency(
+        -2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom, mom) + source, _rate(op, lam)
+    )
+
+
+def hydrostatic(f: Fields, op: PairOperator, g, flux) -> Tendency:
+    mass, mom_l, mom_r, lam = [], [], [], []
+    for L, R in _rows(f, op.offsets, op.n):
+        z_star = jnp.maximum(L.Z, R.Z)
+        h_l = jnp.maximum(L.H - z_star, 0.0)
+        h_r = jnp.maximum(R.H - z_star, 0.0)
+        f_h, f_q, speed = physical_flux(h_l, L.u, h_r, R.u, g, flux)
+        mass.append(f_h)
+        mom_l.append(f_q - _pressure(h_l, g) - L.q * L.u)
+        mom_r.append(f_q - _pressure(h_r, g) - R.q * R.u)
+        lam.append(speed)
+    return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
+
+
+@dataclass(frozen=True)
+class Scheme:
+    """A named space discretisation and the facts a study needs about it."""
+
+    name: str
+    tendency: Callable
+    weights: str  # "sph" (kernel gradients) or "fv" (Voronoi cells)
+    summary: str
+
+
+SCHEMES = {
+    "wb": Scheme("wb", wb, "sph",
+                 "well balanced on any particle set (wet/dry too); mass conservative"),
+    "poster": Scheme("poster", poster, "sph",
+                     "the poster's source term; balanced where Xbar exists (lattice), not on disordered particles"),
+    "naive": Scheme("naive", naive, "sph",
+                    "physical HLL + pointwise source; not well balanced (error O(dx))"),
+    "hydrostatic": Scheme("hydrostatic", hydrostatic, "sph",
+                          "Audusse hydrostatic reconstruction per pair; well balanced, mass conservative"),
+    "fv": Scheme("fv", hydrostatic, "fv",
+                 "first-order finite volumes + hydrostatic reconstruction on the Voronoi cells"),
+}
+DEFAULT_SCHEME = "wb"
+
+
+def get_scheme(name: str | Scheme) -> Scheme:
+    if isinstance(name, Scheme):
+        return name
+    try:
+        return SCHEMES[name]
+    except KeyError:
+        raise JaxsphError(f"unknown scheme {name!r}; choose one of: {', '.join(SCHEMES)}") from None

@@ -1,0 +1,267 @@
+"""Time stepping: single steps, differentiable rollouts, forward runs (DESIGN section 3).
+
+* :func:`step` advances one step, with either a given ``dt`` or the CFL step
+  ``dt = CFL / max_i sum_j 2 w_j |Psi_ij| lambda_ij`` (under ``stop_gradient``), which keeps
+  the depth non-negative for first-order Euler with ``CFL <= 1``.
+* :func:`rollout` is a ``lax.scan`` over a fixed number of steps: pure, jit-able and
+  differentiable. ``checkpoint=True`` nests two scans and rematerialises the inner one, so
+  reverse-mode memory grows like ``sqrt(n_steps)`` instead of ``n_steps``.
+* :func:`integrate` is the forward-only driver: a ``lax.while_loop`` to a final time or to a
+  steady state, run in chunks of steps so that the host can show progress. Chunks only split
+  the loop, so the result does not depend on the chunk size.
+
+Steady-state residual (units 1/s), evaluated on the first-stage tendency of every step::
+
+    residual = max_i |dh_i/dt| / h_ref + max_i |dq_i/dt| / (h_ref sqrt(g h_ref)),
+    h_ref = max_i h_i
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import JaxsphError
+from ._progress import Progress
+from .integrators import get_integrator
+from .model import Frozen, Model, Params, State
+
+
+def check_cfl(cfl) -> float:
+    cfl = float(cfl)
+    if not (math.isfinite(cfl) and 0 < cfl <= 1):
+        raise JaxsphError(f"CFL number must lie in (0, 1], got {cfl}")
+    return cfl
+
+
+def residual(model: Model, state: State, k) -> jnp.ndarray:
+    """Scaled max-norm of the tendency (see the module docstring)."""
+    h_ref = jnp.maximum(jnp.max(state.h), jnp.finfo(state.h.dtype).tiny)
+    c_ref = jnp.sqrt(model.g * h_ref)
+    return jnp.max(jnp.abs(k.dh)) / h_ref + jnp.max(jnp.abs(k.dq)) / (h_ref * c_ref)
+
+
+def cfl_step(rate, cfl):
+    """``CFL / max rate``; a huge but finite step where nothing moves (all dry and still)."""
+    top = jnp.max(rate)
+    return cfl / jnp.maximum(top, jnp.finfo(rate.dtype).tiny)
+
+
+def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", cfl=0.9,
+         dt=None, t_stop=None):
+    """One time step. Returns ``(new_state, new_t, dt, residual_of_state)``.
+
+    With ``t_stop`` the step is shortened so as to land exactly on ``t_stop``.
+    """
+    integrate_stage = get_integrator(integrator)
+
+    def rhs(s):
+        return model.tendency(s, frozen)
+
+    k1 = rhs(state)
+    if dt is None:
+        dt = jax.lax.stop_gradient(cfl_step(k1.rate, cfl))
+    dt = jnp.asarray(dt, state.h.dtype)
+    t_new = t + dt
+    if t_stop is not None:
+        last = dt >= t_stop - t
+        dt = jnp.where(last, t_stop - t, dt)
+        t_new = jnp.where(last, t_stop, t_new)
+    new = integrate_stage(rhs, state, k1, dt)
+    return new, t_new, dt, residual(model, state, k1)
+
+
+class Rollout(NamedTuple):
+    """Result of :func:`rollout`: final state and time, optional saved frames."""
+
+    state: State
+    t: jnp.ndarray
+    history: State | None
+    times: jnp.ndarray | None
+
+
+def rollout(model: Model, state: State, params: Params, n_steps: int, *, integrator="euler",
+            dt=None, cfl=0.9, save_every: int = 0, checkpoint: bool = False, t0=0.0) -> Rollout:
+    """``n_steps`` steps by ``lax.scan`` (pure and differentiable in ``state`` and ``params``).
+
+    ``save_every = m > 0`` stores the state after every ``m`` steps in ``history``.
+    ``checkpoint=True`` rematerialises inner scans in the backward pass.
+    """
+    n_steps = int(n_steps)
+    if n_steps < 0:
+        raise JaxsphError(f"number of steps must be non-negative, got {n_steps}")
+    frozen = model.freeze(params)
+    t0 = jnp.asarray(t0, model.dtype)
+
+    def body(carry, _):
+        s, t = carry
+        s, t, _, _ = step(model, frozen, s, t, integrator=integrator, cfl=cfl, dt=dt)
+        return (s, t), None
+
+    if save_every:
+        inner = int(save_every)
+    elif checkpoint:
+        inner = max(1, int(round(math.sqrt(n_steps))))
+    else:
+        inner = 0
+    if inner == 0 or n_steps == 0:
+        (s, t), _ = jax.lax.scan(body, (state, t0), None, length=n_steps)
+        return Rollout(s, t, None, None)
+
+    def chunk(carry, _):
+        carry, _ = jax.lax.scan(body, carry, None, length=inner)
+        return carry, carry
+
+    if checkpoint:
+        chunk = jax.checkpoint(chunk)
+    outer, remainder = divmod(n_steps, inner)
+    carry, saved = jax.lax.scan(chunk, (state, t0), None, length=outer)
+    if remainder:
+        carry, _ = jax.lax.scan(body, carry, None, length=remainder)
+    s, t = carry
+    if save_every:
+        return Rollout(s, t, saved[0], saved[1])
+    return Rollout(s, t, None, None)
+
+
+class _Loop(NamedTuple):
+    state: State
+    t: jnp.ndarray
+    steps: jnp.ndarray
+    residual: jnp.ndarray
+
+
+@partial(jax.jit, static_argnames=("model", "integrator", "fixed_dt"))
+def _advance(model, integrator, fixed_dt, params, loop, t_stop, tol, max_steps, cfl, dt):
+    """While-loop over steps until ``t_stop``, ``residual <= tol`` or ``max_steps`` more steps."""
+    frozen = model.freeze(params)
+    start = loop.steps
+
+    def cond(c: _Loop):
+        return (c.t < t_stop) & (c.residual > tol) & (c.steps - start < max_steps)
+
+    def body(c: _Loop):
+        s, t, _, res = step(model, frozen, c.state, c.t, integrator=integrator, cfl=cfl,
+                            dt=dt if fixed_dt else None, t_stop=t_stop)
+        return _Loop(s, t, c.steps + 1, res)
+
+    return jax.lax.while_loop(cond, body, loop)
+
+
+@jax.jit
+def _health(state: State):
+    finite = jnp.all(jnp.isfinite(state.h)) & jnp.all(jnp.isfinite(state.q))
+    return finite, jnp.min(state.h)
+
+
+@dataclass
+class Integration:
+    """Outcome of :func:`integrate`."""
+
+    state: State
+    t: float
+    steps: int
+    residual: float
+    converged: bool | None  # None when no steady tolerance was asked for
+    times: np.ndarray
+    frames: list  # list of State (NumPy), one per saved time
+    wall_time: float
+
+
+def _check_health(state: State, t_from: float, t_to: float) -> None:
+    finite, h_min = (np.asarray(v) for v in _health(state))
+    if not finite:
+        raise JaxsphError(
+            f"the solution became non-finite between t = {t_from:.6g} and t = {t_to:.6g}; "
+            "lower the CFL number or check the input"
+        )
+    if h_min < 0:
+        raise JaxsphError(
+            f"the depth became negative (min h = {h_min:.3e}) between t = {t_from:.6g} and "
+            f"t = {t_to:.6g}; lower the CFL number"
+        )
+
+
+def _start(state: State, dtype) -> _Loop:
+    return _Loop(state, jnp.asarray(0.0, dtype), jnp.asarray(0), jnp.asarray(np.inf, dtype))
+
+
+def _call_advance(model, integrator, dt, params, loop, t_stop, tol, max_steps, cfl):
+    dtype = model.dtype
+    return _advance(model, integrator, dt is not None, params, loop, jnp.asarray(t_stop, dtype),
+                    jnp.asarray(tol, dtype), max_steps, jnp.asarray(cfl, dtype),
+                    jnp.asarray(0.0 if dt is None else dt, dtype))
+
+
+def warm_up(model: Model, state: State, params: Params, *, integrator="euler", dt=None) -> None:
+    """Compile the forward loop without taking a step (so timings exclude compilation)."""
+    loop = _call_advance(model, integrator, dt, params, _start(state, model.dtype), 1.0, -np.inf, 0, 0.5)
+    jax.block_until_ready(_health(loop.state))
+
+
+def integrate(model: Model, state: State, params: Params, t_final: float, *, integrator="euler",
+              cfl=0.9, dt=None, steady_tol=None, save_every=None, chunk_steps=2000,
+              progress=False, label="") -> Integration:
+    """Forward run to ``t_final``, or to a steady state (``steady_tol``) within ``t_final``.
+
+    Frames are saved at ``t = k * save_every`` (the step is shortened to land on them) and at
+    the end. Raises :class:`~jaxsph.JaxsphError` if the state becomes non-finite or negative.
+    """
+    cfl = check_cfl(cfl)
+    t_final = float(t_final)
+    if not (math.isfinite(t_final) and t_final > 0):
+        raise JaxsphError(f"final time must be positive and finite, got {t_final}")
+    if dt is not None and not (math.isfinite(float(dt)) and float(dt) > 0):
+        raise JaxsphError(f"time step must be positive and finite, got {dt}")
+    get_integrator(integrator)
+    model.check_width(params.kernel_width)
+    dtype = model.dtype
+    tol = -np.inf if steady_tol is None else float(steady_tol)
+    stops = [t_final]
+    if save_every:
+        count = int(math.floor(t_final / float(save_every) + 1e-9))
+        stops = [k * float(save_every) for k in range(1, count + 1) if k * float(save_every) < t_final]
+        stops.append(t_final)
+    loop = _Loop(state, jnp.asarray(0.0, dtype), jnp.asarray(0),
+                 jnp.asarray(np.inf, dtype))
+    times, frames = [0.0], [State(np.asarray(state.h), np.asarray(state.q))]
+    bar = Progress(t_final, label=label, enabled=progress)
+    start = time.perf_counter()
+    t_prev = 0.0
+    done = False
+    for t_stop in stops:
+        while True:
+            loop = _call_advance(model, integrator, dt, params, loop, t_stop, tol, chunk_steps, cfl)
+            t_now = float(loop.t)
+            _check_health(loop.state, t_prev, t_now)
+            t_prev = t_now
+            bar.update(t_now, int(loop.steps), float(loop.residual) if steady_tol else None)
+            if float(loop.residual) <= tol:
+                done = True
+                break
+            if t_now >= t_stop:
+                break
+        times.append(t_now)
+        frames.append(State(np.asarray(loop.state.h), np.asarray(loop.state.q)))
+        if done:
+            break
+    bar.close()
+    wall = time.perf_counter() - start
+    res = float(loop.residual)
+    return Integration(
+        state=loop.state,
+        t=float(loop.t),
+        steps=int(loop.steps),
+        residual=res,
+        converged=None if steady_tol is None else bool(res <= tol),
+        times=np.asarray(times),
+        frames=frames,
+        wall_time=wall,
+    )
