@@ -80,7 +80,10 @@ def _safe_divide(a, b, ok):
 
 
 def fields(h, q, Z, g) -> Fields:
-    """``H = h + Z``, ``u = q/h`` (0 when dry), ``c = sqrt(g h)``, ``X = h/H`` (0 when ``h = 0``)."""
+    """``H = h + Z``, ``u = q/h`` (0 below ``DRY_DEPTH``), ``c = sqrt(g h)``, and
+    ``X = h / max(H, DRY_DEPTH)``: ``h/H`` wherever ``H >= DRY_DEPTH`` (always where ``Z > 0`` or
+    the water is not a sub-``DRY_DEPTH`` film), 0 where ``h = 0``, and with a bounded gradient
+    ``|dX/dZ| <= 1/DRY_DEPTH`` on films over ``Z = 0`` (where ``h/H`` itself jumps from 1 to 0)."""
     H = h + Z
     return Fields(
         h=h,
@@ -89,7 +92,7 @@ def fields(h, q, Z, g) -> Fields:
         H=H,
         u=_safe_divide(q, h, h > DRY_DEPTH),
         c=_safe_sqrt(g * h),
-        X=_safe_divide(h, H, H > 0),
+        X=h / jnp.maximum(H, DRY_DEPTH),
     )
 
 

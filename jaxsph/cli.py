@@ -1,0 +1,126 @@
+"""Command line: ``jaxsph list``, ``jaxsph run SCENE ...``, ``jaxsph demo``.
+
+A thin layer over :func:`jaxsph.simulate` and :func:`jaxsph.studies.demo`. Bad input prints
+one line ``jaxsph: error: ...`` and exits with status 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ._errors import JaxsphError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but usage errors are one line and go through the same exit path."""
+
+    def error(self, message):
+        raise JaxsphError(message)
+
+
+def _listing() -> str:
+    from .fluxes import FLUXES
+    from .integrators import INTEGRATORS
+    from .kernels import KERNELS
+    from .scenes import SCENES
+    from .schemes import DEFAULT_SCHEME, SCHEMES
+
+    lines = ["scenes:"]
+    lines += [f"  {name:20s} {s.kind:9s} {s.description}" for name, s in SCENES.items()]
+    lines.append("schemes:")
+    lines += [f"  {name:20s} {'(default) ' if name == DEFAULT_SCHEME else ''}{s.summary}"
+              for name, s in SCHEMES.items()]
+    lines.append("kernels:      " + ", ".join(KERNELS) + "   (default wendland-c2)")
+    lines.append("integrators:  " + ", ".join(INTEGRATORS) + "   (default euler)")
+    lines.append("fluxes:       " + ", ".join(FLUXES) + "   (default hll)")
+    return "\n".join(lines)
+
+
+def _parser() -> argparse.ArgumentParser:
+    from .api import DEFAULT_CFL, DEFAULT_PARTICLES, DEFAULT_RATIO
+
+    p = _Parser(prog="jaxsph", description="Well-balanced SPH-FV shallow-water solver (JAX).")
+    sub = p.add_subparsers(dest="command", metavar="{list,run,demo}", parser_class=_Parser)
+    sub.add_parser("list", help="list scenes, schemes, kernels, integrators")
+
+    run = sub.add_parser("run", help="simulate one scene")
+    run.add_argument("scene")
+    run.add_argument("--particles", type=int, default=DEFAULT_PARTICLES, help="interior particles N")
+    run.add_argument("--scheme", default="wb")
+    run.add_argument("--integrator", default="euler")
+    run.add_argument("--kernel", default="wendland-c2")
+    run.add_argument("--flux", default="hll")
+    run.add_argument("--ratio", type=float, default=DEFAULT_RATIO, help="kernel width l / dx")
+    run.add_argument("--jitter", type=float, default=0.0, help="uniform jitter J: x += U[-J, J] dx")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--t-final", type=float, default=None,
+                     help="stop at this time (default: steady state, or the scene's reference time)")
+    run.add_argument("--cfl", type=float, default=DEFAULT_CFL)
+    run.add_argument("--steady-tol", type=float, default=None)
+    run.add_argument("--save-every", type=float, default=None, help="keep frames every S seconds")
+    run.add_argument("--out", default=None, help="write x, h, q, Z, t to FILE.npz")
+    run.add_argument("--plot", default=None, help="write a profile plot to FILE.png")
+    run.add_argument("--dtype", default="float64")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    demo = sub.add_parser("demo", help="reproduce the poster's experiments (figures, animation, tables)")
+    demo.add_argument("--out", default="jaxsph-demo", help="output folder (default jaxsph-demo)")
+    demo.add_argument("--particles", type=int, default=200)
+    demo.add_argument("--quiet", action="store_true", help="no progress bars")
+    return p
+
+
+def _run(args) -> None:
+    from .api import simulate
+
+    r = simulate(args.scene, args.particles, scheme=args.scheme, integrator=args.integrator,
+                 kernel=args.kernel, ratio=args.ratio, jitter=args.jitter, seed=args.seed,
+                 t_final=args.t_final, cfl=args.cfl, flux=args.flux, steady_tol=args.steady_tol,
+                 save_every=args.save_every, progress=not args.quiet, dtype=args.dtype)
+    status = ""
+    if r.converged is not None:
+        status = "  steady" if r.converged else "  NOT steady (maximum time reached)"
+    print(f"{r.scene}: scheme {r.scheme}, N = {r.n}, t = {r.t:.6g} s, {r.steps} steps, "
+          f"{r.wall_time:.2f} s (+{r.compile_time:.2f} s compile), residual {r.residual:.2e}{status}")
+    if r.exact() is not None:
+        print(f"L1 error of h against the exact solution: {r.l1_error():.4e}")
+    if args.out:
+        r.save_npz(args.out)
+        print(f"wrote {args.out}")
+    if args.plot:
+        from .plotting import plot_profile
+
+        plot_profile(r, args.plot)
+        print(f"wrote {args.plot}")
+
+
+def main(argv=None) -> int:
+    try:
+        args = _parser().parse_args(argv)
+        if args.command is None:
+            raise JaxsphError("missing command: use one of list, run, demo (jaxsph -h for help)")
+        if args.command == "list":
+            print(_listing())
+        elif args.command == "run":
+            _run(args)
+        else:
+            from .studies import demo
+
+            if args.particles < 20:
+                raise JaxsphError(f"demo needs at least 20 particles, got {args.particles}")
+            demo(args.out, args.particles, progress=not args.quiet)
+    except JaxsphError as err:
+        print(f"jaxsph: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"jaxsph: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("jaxsph: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""Studies built on :func:`jaxsph.simulate`: lake-at-rest errors, accuracy against exact
+solutions, what accuracy costs in time, and the demo that reproduces the poster's experiments.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .api import Result, simulate
+from .scenes import get_scene
+from .schemes import SCHEMES
+
+STEADY_SCENES = ("bump-subcritical", "bump-transcritical", "bump-shock")
+LAKE_SCENES = ("lake-immersed", "lake-emerged")
+
+
+def lake_errors(result: Result) -> dict:
+    """``max |H - H0|`` over the initially wet particles, ``max |q|``, and whether every dry
+    particle stayed exactly dry."""
+    scene = get_scene(result.scene)
+    level = scene.notes["level"]
+    h0 = scene.initial(result.x, result.Z)[0]
+    wet = h0 > 0
+    return {
+        "max_dH": float(np.max(np.abs(result.H[wet] - level))) if wet.any() else 0.0,
+        "max_q": float(np.max(np.abs(result.q))),
+        "dry_kept": bool(np.all(result.h[~wet] == 0)),
+    }
+
+
+def particles_label(jitter: float) -> str:
+    return "uniform" if jitter == 0 else f"jittered {100 * jitter:.0f}%"
+
+
+def lake_study(n: int, schemes=tuple(SCHEMES), scenes=LAKE_SCENES, jitters=(0.0, 0.4),
+               t_final: float | None = None, seed: int = 0, progress: bool = False) -> list[dict]:
+    """Lake-at-rest errors per scene, particle set and scheme."""
+    rows = []
+    for scene in scenes:
+        for jitter in jitters:
+            for scheme in schemes:
+                r = simulate(scene, n, scheme=scheme, jitter=jitter, seed=seed, t_final=t_final,
+                             progress=progress)
+                rows.append({"scene": scene, "particles": particles_label(jitter), "scheme": scheme,
+                             "n": n, "t": r.t, "steps": r.steps, **lake_errors(r),
+                             "wall_time": r.wall_time, "result": r})
+    return rows
+
+
+def accuracy_study(scenes, schemes, sizes, jitter: float = 0.0, progress: bool = False) -> list[dict]:
+    """L1 error of ``h`` against the exact solution, with wall time (compile excluded)."""
+    rows = []
+    for scene in scenes:
+        for scheme in schemes:
+            for n in sizes:
+                r = simulate(scene, n, scheme=scheme, jitter=jitter, progress=progress)
+                rows.append({"scene": scene, "scheme": scheme, "n": n, "l1": r.l1_error(),
+                             "t": r.t, "steps": r.steps, "converged": r.converged,
+                             "wall_time": r.wall_time, "result": r})
+    return rows
+
+
+def observed_orders(rows) -> dict:
+    """Least-squares slope of ``-log(error)`` against ``log(N)`` per (scene, scheme)."""
+    groups: dict = {}
+    for row in rows:
+        groups.setdefault((row["scene"], row["scheme"]), []).append((row["n"], row["l1"]))
+    out = {}
+    for key, pts in groups.items():
+        if len(pts) >= 2:
+            n, e = np.array(pts, dtype=float).T
+            out[key] = float(-np.polyfit(np.log(n), np.log(e), 1)[0])
+    return out
+
+
+def format_table(rows, columns) -> str:
+    """Plain-text table; ``columns`` is a list of ``(key, header, format)``."""
+    cells = [[fmt.format(row[key]) if row.get(key) is not None else "-" for key, _, fmt in columns]
+             for row in rows]
+    heads = [head for _, head, _ in columns]
+    widths = [max(len(h), *(len(c[i]) for c in cells)) if cells else len(h) for i, h in enumerate(heads)]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(heads, widths)),
+             "  ".join("-" * w for w in widths)]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(cell, widths)) for cell in cells]
+    return "\n".join(lines)
+
+
+def _write_csv(path: Path, rows, keys) -> None:
+    with open(path, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(keys)
+        for row in rows:
+            writer.writerow([row.get(k) for k in keys])
+
+
+STEADY_COLUMNS = [("scene", "scene", "{}"), ("scheme", "scheme", "{}"), ("n", "N", "{}"),
+                  ("l1", "L1 error h", "{:.3e}"), ("converged", "steady", "{}"),
+                  ("t", "t [s]", "{:.1f}"), ("steps", "steps", "{}"),
+                  ("wall_time", "wall [s]", "{:.2f}")]
+LAKE_COLUMNS = [("scene", "scene", "{}"), ("particles", "particles", "{}"),
+                ("scheme", "scheme", "{}"), ("max_dH", "max|H-H0|", "{:.2e}"),
+                ("max_q", "max|q|", "{:.2e}"), ("dry_kept", "dry kept", "{}"),
+                ("steps", "steps", "{}"), ("wall_time", "wall [s]", "{:.2f}")]
+COST_COLUMNS = [("scheme", "scheme", "{}"), ("n", "N", "{}"), ("l1", "L1 error h", "{:.3e}"),
+                ("steps", "steps", "{}"), ("wall_time", "wall [s]", "{:.3f}")]
+
+
+def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> dict:
+    """Reproduce the poster's experiments and write figures, an animation and tables to ``out``.
+
+    1. the three steady bump cases (sub-, transcritical, shock) from the lake at rest, with
+       schemes wb, poster and fv, against their exact solutions;
+    2. lakes at rest (immersed, emerged) on uniform and 40 %-jittered particles, all schemes,
+       run for 20 s;
+    3. what accuracy costs in time: bump-subcritical at N = n/4 .. 2n, schemes wb and fv;
+    4. an animation of the shock case spinning up from rest.
+    """
+    from . import plotting
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    echo(f"jaxsph demo: N = {n} particles, writing to {out}/")
+
+    steady = accuracy_study(STEADY_SCENES, ("wb", "poster", "fv"), (n,), progress=progress)
+    for row in steady:
+        if row["scheme"] == "wb":
+            plotting.plot_profile(row["result"], out / f"{row['scene']}.png")
+
+    lakes = lake_study(n, progress=progress)
+    for row in lakes:
+        if row["scheme"] in ("wb", "naive") and row["particles"] != "uniform":
+            plotting.plot_profile(row["result"], out / f"{row['scene']}-jittered-{row['scheme']}.png")
+    plotting.plot_lake_errors(lakes, out / "lake-at-rest-errors.png")
+
+    sizes = sorted({max(20, n // 4), max(20, n // 2), n, 2 * n})
+    cost = accuracy_study(("bump-subcritical",), ("wb", "fv"), sizes, progress=progress)
+    plotting.plot_convergence(cost, out / "accuracy-cost.png")
+
+    movie = simulate("bump-shock", n, save_every=10.0, progress=progress)
+    plotting.animate(movie, out / "bump-shock-spinup.gif")
+
+    _write_csv(out / "steady.csv", steady, [k for k, _, _ in STEADY_COLUMNS])
+    _write_csv(out / "lake-at-rest.csv", lakes, [k for k, _, _ in LAKE_COLUMNS])
+    _write_csv(out / "accuracy-cost.csv", cost, [k for k, _, _ in COST_COLUMNS])
+
+    orders = observed_orders(cost)
+    echo("\nSteady flows over the bump (from the lake at rest to steady state):")
+    echo(format_table(steady, STEADY_COLUMNS))
+    echo("\nLakes at rest, t = 20 s (max|H-H0| over wet particles; 0 means exactly 0):")
+    echo(format_table(lakes, LAKE_COLUMNS))
+    echo("\nWhat accuracy costs in time, bump-subcritical (wall time excludes compilation):")
+    echo(format_table(cost, COST_COLUMNS))
+    echo("observed order: " + ", ".join(f"{s} {o:.2f}" for (_, s), o in orders.items()))
+    files = sorted(p.name for p in out.iterdir())
+    echo(f"\nwrote {len(files)} files to {out}/: {', '.join(files)}")
+    echo(f"demo finished in {time.perf_counter() - start:.1f} s")
+    return {"steady": steady, "lakes": lakes, "cost": cost, "orders": orders, "out": os.fspath(out)}
