@@ -162,6 +162,7 @@ class Result:
     times: np.ndarray = field(default_factory=lambda: np.zeros(0))
     history_h: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     history_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    scene_def: Scene | None = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -177,7 +178,7 @@ class Result:
 
     def exact(self, t: float | None = None):
         """Exact ``(h, q)`` at the particles (``None`` if the scene has none)."""
-        sc = get_scene(self.scene)
+        sc = self.scene_def if self.scene_def is not None else get_scene(self.scene)
         if sc.exact is None:
             return None
         return sc.exact(self.x, self.Z, self.t if t is None else t)
@@ -229,7 +230,7 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
         Z=np.asarray(problem.params.topography, dtype=np.float64), t=out.t, steps=out.steps,
         residual=out.residual, converged=out.converged, wall_time=out.wall_time,
         compile_time=compile_time, times=out.times if save_every else np.zeros(0),
-        history_h=hist_h, history_q=hist_q,
+        history_h=hist_h, history_q=hist_q, scene_def=scene,
     )
 
 

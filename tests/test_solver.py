@@ -1,0 +1,129 @@
+"""Time stepping, forward runs and input checking."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph.scenes import exact_rest_depth
+from jaxsph.solver import integrate
+
+
+def test_chunking_does_not_change_results():
+    p = jaxsph.setup("dam-ritter", 80, jitter=0.2)
+    a = integrate(p.model, p.state0, p.params, 6.0, chunk_steps=7)
+    b = integrate(p.model, p.state0, p.params, 6.0, chunk_steps=100_000)
+    assert a.steps == b.steps and a.t == b.t == 6.0
+    np.testing.assert_array_equal(np.asarray(a.state.h), np.asarray(b.state.h))
+    np.testing.assert_array_equal(np.asarray(a.state.q), np.asarray(b.state.q))
+
+
+def test_steady_stop_does_not_depend_on_chunking():
+    p = jaxsph.setup("bump-transcritical", 60)
+    a = integrate(p.model, p.state0, p.params, 500.0, steady_tol=1e-6, chunk_steps=13)
+    b = integrate(p.model, p.state0, p.params, 500.0, steady_tol=1e-6, chunk_steps=5000)
+    assert a.converged and b.converged and a.steps == b.steps
+    np.testing.assert_array_equal(np.asarray(a.state.h), np.asarray(b.state.h))
+
+
+def test_forward_run_matches_scan_rollout():
+    p = jaxsph.setup("dam-stoker", 80)
+    r = jaxsph.run(p, t_final=6.0)
+    out = p.rollout(r.steps - 1)  # the last forward step is shortened to land on t = 6
+    assert float(out.t) < 6.0
+    last = jaxsph.step(p.model, p.model.freeze(p.params), out.state, out.t, t_stop=6.0)
+    assert float(last[1]) == 6.0
+    np.testing.assert_allclose(np.asarray(last[0].h), r.h, rtol=1e-14, atol=0)
+
+
+def test_saved_frames_and_history():
+    r = jaxsph.simulate("dam-stoker", 60, save_every=1.5)
+    np.testing.assert_allclose(r.times, [0, 1.5, 3.0, 4.5, 6.0])
+    assert r.history_h.shape == (5, 60)
+    np.testing.assert_array_equal(r.history_h[-1], r.h)
+    roll = jaxsph.setup("dam-stoker", 60).rollout(40, save_every=10)
+    assert roll.history.h.shape == (4, 60) and roll.times.shape == (4,)
+
+
+def test_steady_scene_reports_convergence_and_max_time():
+    r = jaxsph.simulate("bump-subcritical", 60)
+    assert r.converged and r.residual <= jaxsph.get_scene("bump-subcritical").steady_tol
+    short = jaxsph.simulate("bump-subcritical", 60, t_final=5.0)
+    assert short.converged is None and short.t == 5.0
+    capped = jaxsph.simulate("bump-subcritical", 60, steady_tol=1e-30, t_final=20.0)
+    assert capped.converged is False and capped.t == 20.0
+
+
+def test_float32_runs():
+    r = jaxsph.simulate("dam-stoker", 100, dtype="float32")
+    r64 = jaxsph.simulate("dam-stoker", 100)
+    assert abs(r.l1_error() - r64.l1_error()) < 1e-7
+
+
+def test_datum_shift_changes_moving_solutions_but_not_rest():
+    """The X = h/H formulation is not invariant under Z -> Z + c (DESIGN section 1)."""
+    p = jaxsph.setup("bump-subcritical", 60)
+    shifted = p.params._replace(topography=p.params.topography + 1.0)
+    a = p.rollout(300, params=p.params, dt=0.01)
+    b = p.rollout(300, params=shifted, dt=0.01)
+    assert np.max(np.abs(np.asarray(a.state.h - b.state.h))) > 1e-6
+    lake = jaxsph.setup("lake-immersed", 60, jitter=0.4)
+    z_raised = np.asarray(lake.params.topography) + 1.0
+    h_raised = exact_rest_depth(z_raised, lake.scene.notes["level"] + 1.0)
+    out = lake.rollout(500, state=jaxsph.State(jnp.asarray(h_raised), lake.state0.q),
+                       params=lake.params._replace(topography=jnp.asarray(z_raised)))
+    np.testing.assert_array_equal(np.asarray(out.state.q), 0.0)
+    np.testing.assert_array_equal(np.asarray(out.state.h), h_raised)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(scene="nowhere"), "unknown scene"),
+    (dict(scheme="magic"), "unknown scheme"),
+    (dict(kernel="gauss"), "unknown kernel"),
+    (dict(integrator="rk4"), "unknown integrator"),
+    (dict(flux="roe"), "unknown flux"),
+    (dict(cfl=0.0), "CFL"),
+    (dict(cfl=1.5), "CFL"),
+    (dict(cfl=float("nan")), "CFL"),
+    (dict(jitter=-0.2), "non-negative"),
+    (dict(n_particles=1), "at least 2"),
+    (dict(ratio=-1.0), "positive"),
+    (dict(t_final=-1.0), "positive"),
+    (dict(dtype="float16"), "dtype"),
+    (dict(correction="magic"), "correction"),
+])
+def test_bad_input_is_refused(kwargs, message):
+    args = dict(scene="dam-stoker", n_particles=40)
+    args.update(kwargs)
+    with pytest.raises(jaxsph.JaxsphError, match=message):
+        jaxsph.simulate(**args)
+
+
+def test_bad_states_and_params_are_refused():
+    p = jaxsph.setup("dam-stoker", 40)
+    bad_h = jaxsph.State(p.state0.h.at[3].set(-1e-3), p.state0.q)
+    with pytest.raises(jaxsph.JaxsphError, match="negative depth"):
+        p.rollout(3, state=bad_h)
+    nan_q = jaxsph.State(p.state0.h, p.state0.q.at[0].set(jnp.nan))
+    with pytest.raises(jaxsph.JaxsphError, match="NaN"):
+        p.rollout(3, state=nan_q)
+    with pytest.raises(jaxsph.JaxsphError, match="non-negative"):
+        p.rollout(3, params=p.params._replace(topography=p.params.topography - 1.0))
+    with pytest.raises(jaxsph.JaxsphError, match="one value per particle"):
+        p.rollout(3, params=p.params._replace(topography=jnp.zeros(7)))
+
+
+def test_blow_up_is_reported_not_returned():
+    """A fixed step far beyond the CFL limit: a clear error, not a silent NaN."""
+    p = jaxsph.setup("dam-stoker", 60)
+    with pytest.raises(jaxsph.JaxsphError, match="non-finite|negative"):
+        jaxsph.run(p, dt=5.0, t_final=500.0)
+
+
+def test_rollout_is_vmappable_over_topography():
+    p = jaxsph.setup("lake-immersed", 40)
+    zs = jnp.stack([p.params.topography, p.params.topography * 0.5])
+    finals = jax.vmap(lambda z: p.model.tendency(p.state0, p.model.freeze(p.params._replace(topography=z))).dq)(zs)
+    np.testing.assert_array_equal(np.asarray(finals[0]), 0.0)
+    assert np.max(np.abs(np.asarray(finals[1]))) > 0
