@@ -78,6 +78,11 @@ class Problem:
     def w(self) -> np.ndarray:
         return self.model.particles.w
 
+    @property
+    def dx(self) -> float:
+        """Mean spacing ``L / N`` (the ``dx`` in ``kernel_width = ratio * dx``)."""
+        return self.model.particles.mean_spacing
+
     def tendency(self, state: State | None = None, params: Params | None = None):
         """``dh/dt``, ``dq/dt`` and CFL rate at a state (default: the initial one)."""
         state = self.state0 if state is None else state

@@ -54,9 +54,20 @@ def cfl_step(rate, cfl):
     return cfl / jnp.maximum(top, jnp.finfo(rate.dtype).tiny)
 
 
+class StepOutput(NamedTuple):
+    """What :func:`step` returns; ``courant = dt * max_i rate_i`` is the step's CFL number
+    (at most ``cfl`` for CFL steps; worth watching when ``dt`` is given)."""
+
+    state: State
+    t: jnp.ndarray
+    dt: jnp.ndarray
+    residual: jnp.ndarray
+    courant: jnp.ndarray
+
+
 def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", cfl=0.9,
-         dt=None, t_stop=None):
-    """One time step. Returns ``(new_state, new_t, dt, residual_of_state)``.
+         dt=None, t_stop=None) -> StepOutput:
+    """One time step from ``(state, t)``; ``residual`` is that of the incoming state.
 
     With ``t_stop`` the step is shortened so as to land exactly on ``t_stop``.
     """
@@ -75,16 +86,20 @@ def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", c
         dt = jnp.where(last, t_stop - t, dt)
         t_new = jnp.where(last, t_stop, t_new)
     new = integrate_stage(rhs, state, k1, dt)
-    return new, t_new, dt, residual(model, state, k1)
+    courant = jax.lax.stop_gradient(dt * jnp.max(k1.rate))
+    return StepOutput(new, t_new, dt, residual(model, state, k1), courant)
 
 
 class Rollout(NamedTuple):
-    """Result of :func:`rollout`: final state and time, optional saved frames."""
+    """Result of :func:`rollout`: final state and time, optional saved frames, and the largest
+    CFL number ``dt * max_i rate_i`` met on the way (above 1 a given ``dt`` was too long for
+    the positivity guarantee)."""
 
     state: State
     t: jnp.ndarray
     history: State | None
     times: jnp.ndarray | None
+    max_courant: jnp.ndarray
 
 
 def rollout(model: Model, state: State, params: Params, n_steps: int, *, integrator="euler",
@@ -99,11 +114,12 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
         raise JaxsphError(f"number of steps must be non-negative, got {n_steps}")
     frozen = model.freeze(params)
     t0 = jnp.asarray(t0, model.dtype)
+    start = (state, t0, jnp.zeros((), model.dtype))
 
     def body(carry, _):
-        s, t = carry
-        s, t, _, _ = step(model, frozen, s, t, integrator=integrator, cfl=cfl, dt=dt)
-        return (s, t), None
+        s, t, top = carry
+        out = step(model, frozen, s, t, integrator=integrator, cfl=cfl, dt=dt)
+        return (out.state, out.t, jnp.maximum(top, out.courant)), None
 
     if save_every:
         inner = int(save_every)
@@ -112,23 +128,23 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     else:
         inner = 0
     if inner == 0 or n_steps == 0:
-        (s, t), _ = jax.lax.scan(body, (state, t0), None, length=n_steps)
-        return Rollout(s, t, None, None)
+        (s, t, top), _ = jax.lax.scan(body, start, None, length=n_steps)
+        return Rollout(s, t, None, None, top)
 
     def chunk(carry, _):
         carry, _ = jax.lax.scan(body, carry, None, length=inner)
-        return carry, carry
+        return carry, carry[:2]
 
     if checkpoint:
         chunk = jax.checkpoint(chunk)
     outer, remainder = divmod(n_steps, inner)
-    carry, saved = jax.lax.scan(chunk, (state, t0), None, length=outer)
+    carry, saved = jax.lax.scan(chunk, start, None, length=outer)
     if remainder:
         carry, _ = jax.lax.scan(body, carry, None, length=remainder)
-    s, t = carry
+    s, t, top = carry
     if save_every:
-        return Rollout(s, t, saved[0], saved[1])
-    return Rollout(s, t, None, None)
+        return Rollout(s, t, saved[0], saved[1], top)
+    return Rollout(s, t, None, None, top)
 
 
 class _Loop(NamedTuple):
@@ -148,9 +164,9 @@ def _advance(model, integrator, fixed_dt, params, loop, t_stop, tol, max_steps, 
         return (c.t < t_stop) & (c.residual > tol) & (c.steps - start < max_steps)
 
     def body(c: _Loop):
-        s, t, _, res = step(model, frozen, c.state, c.t, integrator=integrator, cfl=cfl,
-                            dt=dt if fixed_dt else None, t_stop=t_stop)
-        return _Loop(s, t, c.steps + 1, res)
+        out = step(model, frozen, c.state, c.t, integrator=integrator, cfl=cfl,
+                   dt=dt if fixed_dt else None, t_stop=t_stop)
+        return _Loop(out.state, out.t, c.steps + 1, out.residual)
 
     return jax.lax.while_loop(cond, body, loop)
 

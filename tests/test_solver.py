@@ -127,3 +127,11 @@ def test_rollout_is_vmappable_over_topography():
     finals = jax.vmap(lambda z: p.model.tendency(p.state0, p.model.freeze(p.params._replace(topography=z))).dq)(zs)
     np.testing.assert_array_equal(np.asarray(finals[0]), 0.0)
     assert np.max(np.abs(np.asarray(finals[1]))) > 0
+
+
+def test_rollout_reports_the_largest_cfl_number():
+    p = jaxsph.setup("dam-stoker", 80)
+    assert float(p.rollout(50, cfl=0.7).max_courant) <= 0.7 * (1 + 1e-12)
+    k = p.tendency()
+    dt = 2.0 / float(np.max(np.asarray(k.rate)))
+    assert float(p.rollout(3, dt=dt).max_courant) >= 2.0 * (1 - 1e-12)
