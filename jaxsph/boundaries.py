@@ -37,7 +37,7 @@ from ._errors import JaxsphError
 
 
 def _supercritical(h, q, g):
-    """Froude number ``|u| / sqrt(g h)`` at least 1 (dry counts as subcritical)."""
+    """Froude number ``|u| / sqrt(g h)`` at least 1 (``q^2 >= g h^3``; a dry edge counts as free)."""
     return q * q >= g * h * h * h
 
 

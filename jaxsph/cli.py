@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from ._errors import JaxsphError
 
@@ -71,18 +72,29 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_writable(path) -> None:
+    """Fail before a long run, not after it, when an output folder does not exist."""
+    if path is not None:
+        folder = Path(path).resolve().parent
+        if not folder.is_dir():
+            raise JaxsphError(f"output folder {str(folder)!r} does not exist")
+
+
 def _run(args) -> None:
     from .api import simulate
 
+    _check_writable(args.out)
+    _check_writable(args.plot)
     r = simulate(args.scene, args.particles, scheme=args.scheme, integrator=args.integrator,
                  kernel=args.kernel, ratio=args.ratio, jitter=args.jitter, seed=args.seed,
                  t_final=args.t_final, cfl=args.cfl, flux=args.flux, steady_tol=args.steady_tol,
                  save_every=args.save_every, progress=not args.quiet, dtype=args.dtype)
     status = ""
     if r.converged is not None:
-        status = "  steady" if r.converged else "  NOT steady (maximum time reached)"
+        state = "steady" if r.converged else "NOT steady (maximum time reached)"
+        status = f", residual {r.residual:.2e}: {state}"
     print(f"{r.scene}: scheme {r.scheme}, N = {r.n}, t = {r.t:.6g} s, {r.steps} steps, "
-          f"{r.wall_time:.2f} s (+{r.compile_time:.2f} s compile), residual {r.residual:.2e}{status}")
+          f"{r.wall_time:.2f} s (+{r.compile_time:.2f} s compile){status}")
     if r.exact() is not None:
         print(f"L1 error of h against the exact solution: {r.l1_error():.4e}")
     if args.out:

@@ -56,6 +56,7 @@ def test_list(capsys):
     (["run", "dam-stoker", "--cfl", "2"], "CFL"),
     (["run", "dam-stoker", "--jitter", "-0.1"], "non-negative"),
     ([], "missing command"),
+    (["run", "dam-stoker", "--out", "/no/such/folder/x.npz"], "does not exist"),
 ])
 def test_errors_are_one_line(args, message, capsys):
     assert main(args) == 2

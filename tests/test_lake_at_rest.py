@@ -24,6 +24,12 @@ def lake_errors(problem, h, q):
     return np.max(np.abs(h + z - level)[wet]), np.max(np.abs(q)), wet
 
 
+def assert_exactly_at_rest(problem, h, q):
+    """Nothing moved at all: depth bit for bit as at the start, discharge exactly zero."""
+    np.testing.assert_array_equal(h, np.asarray(problem.state0.h))
+    np.testing.assert_array_equal(q, 0.0)
+
+
 def test_initial_lake_is_exactly_at_rest():
     for scene in LAKES:
         p = jaxsph.setup(scene, N, jitter=0.4, seed=3)
@@ -41,9 +47,7 @@ def test_wb_lake_at_rest_is_exact(scene, jitter):
     h, q, t = run_steps(p, STEPS)
     dH, dq, wet = lake_errors(p, h, q)
     assert dH <= 1e-13 and dq <= 1e-13
-    # exactness: nothing moved at all, dry particles stayed exactly dry
-    np.testing.assert_array_equal(h, np.asarray(p.state0.h))
-    np.testing.assert_array_equal(q, 0.0)
+    assert_exactly_at_rest(p, h, q)
     assert np.all(h[~wet] == 0.0)
     if scene == "lake-emerged":
         assert (~wet).sum() > 0
@@ -63,8 +67,7 @@ def test_naive_lake_at_rest_is_not_balanced(scene, jitter):
 def test_hydrostatic_baselines_are_exact_too(scheme, jitter):
     p = jaxsph.setup("lake-emerged", N, scheme=scheme, jitter=jitter, seed=2)
     h, q, _ = run_steps(p, 2000)
-    np.testing.assert_array_equal(h, np.asarray(p.state0.h))
-    np.testing.assert_array_equal(q, 0.0)
+    assert_exactly_at_rest(p, h, q)
 
 
 @pytest.mark.parametrize("integrator", ["ssprk2", "ssprk3"])
@@ -72,20 +75,17 @@ def test_hydrostatic_baselines_are_exact_too(scheme, jitter):
 def test_wb_exact_with_runge_kutta_and_other_kernels(integrator, kernel):
     p = jaxsph.setup("lake-emerged", N, scheme="wb", jitter=0.4, kernel=kernel, ratio=1.7)
     h, q, _ = run_steps(p, 500, integrator=integrator)
-    np.testing.assert_array_equal(h, np.asarray(p.state0.h))
-    np.testing.assert_array_equal(q, 0.0)
+    assert_exactly_at_rest(p, h, q)
 
 
 def test_wb_exact_with_rusanov_and_without_m1_correction():
     p = jaxsph.setup("lake-step", N, scheme="wb", jitter=0.3, flux="rusanov", correction="none")
     h, q, _ = run_steps(p, 2000)
-    np.testing.assert_array_equal(h, np.asarray(p.state0.h))
-    np.testing.assert_array_equal(q, 0.0)
+    assert_exactly_at_rest(p, h, q)
 
 
 def test_wb_exact_in_float32():
     p = jaxsph.setup("lake-emerged", N, scheme="wb", jitter=0.4, dtype="float32")
     h, q, _ = run_steps(p, 2000)
     assert h.dtype == np.float32
-    np.testing.assert_array_equal(h, np.asarray(p.state0.h))
-    np.testing.assert_array_equal(q, 0.0)
+    assert_exactly_at_rest(p, h, q)
