@@ -59,7 +59,8 @@ def accuracy_study(scenes, schemes, sizes, jitter: float = 0.0, progress: bool =
         for scheme in schemes:
             for n in sizes:
                 r = simulate(scene, n, scheme=scheme, jitter=jitter, progress=progress)
-                rows.append({"scene": scene, "scheme": scheme, "n": n, "l1": r.l1_error(),
+                rows.append({"scene": scene, "scheme": scheme, "particles": particles_label(jitter),
+                             "n": n, "l1": r.l1_error(),
                              "t": r.t, "steps": r.steps, "converged": r.converged,
                              "wall_time": r.wall_time, "result": r})
     return rows
@@ -98,7 +99,8 @@ def _write_csv(path: Path, rows, keys) -> None:
             writer.writerow([row.get(k) for k in keys])
 
 
-STEADY_COLUMNS = [("scene", "scene", "{}"), ("scheme", "scheme", "{}"), ("n", "N", "{}"),
+STEADY_COLUMNS = [("scene", "scene", "{}"), ("particles", "particles", "{}"),
+                  ("scheme", "scheme", "{}"), ("n", "N", "{}"),
                   ("l1", "L1 error h", "{:.3e}"), ("converged", "steady", "{}"),
                   ("t", "t [s]", "{:.1f}"), ("steps", "steps", "{}"),
                   ("wall_time", "wall [s]", "{:.2f}")]
@@ -114,7 +116,8 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
     """Reproduce the poster's experiments and write figures, an animation and tables to ``out``.
 
     1. the three steady bump cases (sub-, transcritical, shock) from the lake at rest, with
-       schemes wb, poster and fv, against their exact solutions;
+       schemes wb, poster and fv, against their exact solutions, and bump-subcritical on
+       40 %-jittered particles (wb, fv), where the kernel-gradient schemes lose consistency;
     2. lakes at rest (immersed, emerged) on uniform and 40 %-jittered particles, all schemes,
        run for 20 s;
     3. what accuracy costs in time: bump-subcritical at N = n/4 .. 2n, schemes wb and fv;
@@ -128,9 +131,12 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
     echo(f"jaxsph demo: N = {n} particles, writing to {out}/")
 
     steady = accuracy_study(STEADY_SCENES, ("wb", "poster", "fv"), (n,), progress=progress)
+    # the loss of consistency on disordered particles (S_i != 0), shown, not hidden
+    steady += accuracy_study(("bump-subcritical",), ("wb", "fv"), (n,), jitter=0.4, progress=progress)
     for row in steady:
         if row["scheme"] == "wb":
-            plotting.plot_profile(row["result"], out / f"{row['scene']}.png")
+            suffix = "" if row["particles"] == "uniform" else "-jittered"
+            plotting.plot_profile(row["result"], out / f"{row['scene']}{suffix}.png")
 
     lakes = lake_study(n, progress=progress)
     for row in lakes:
