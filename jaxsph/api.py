@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._errors import JaxsphError
+from .fluxes import DEFAULT_FLUX
 from .integrators import DEFAULT_INTEGRATOR, get_integrator
 from .kernels import DEFAULT_KERNEL, get_kernel
 from .model import Model, Params, State, get_dtype, make_model
@@ -110,7 +111,7 @@ def make_particles(scene: Scene, n_particles: int, jitter: float = 0.0, seed: in
 
 def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DEFAULT_SCHEME,
           kernel=DEFAULT_KERNEL, ratio: float = DEFAULT_RATIO, jitter: float = 0.0, seed: int = 0,
-          flux="hll", correction="m1", max_ratio: float | None = None, dtype="float64",
+          flux=DEFAULT_FLUX, correction="m1", max_ratio: float | None = None, dtype="float64",
           particles: ParticleSet | None = None) -> Problem:
     """Discretise ``scene`` on ``n_particles`` interior particles.
 
@@ -242,7 +243,7 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
 def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DEFAULT_SCHEME,
              integrator=DEFAULT_INTEGRATOR, kernel=DEFAULT_KERNEL, ratio: float = DEFAULT_RATIO,
              jitter: float = 0.0, seed: int = 0, t_final: float | None = None,
-             cfl: float = DEFAULT_CFL, dt: float | None = None, flux="hll", correction="m1",
+             cfl: float = DEFAULT_CFL, dt: float | None = None, flux=DEFAULT_FLUX, correction="m1",
              steady_tol: float | None = None, save_every: float | None = None,
              progress: bool = False, dtype="float64") -> Result:
     """Simulate a named scene and return a :class:`Result`.

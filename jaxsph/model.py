@@ -21,7 +21,7 @@ import numpy as np
 
 from ._errors import JaxsphError
 from .boundaries import check_pair
-from .fluxes import get_flux
+from .fluxes import DEFAULT_FLUX, get_flux
 from .kernels import Kernel, get_kernel
 from .neighbours import Neighbourhood, build, check_capacity
 from .operators import PairOperator, fv_operator, sph_operator
@@ -62,14 +62,6 @@ def get_dtype(name):
         raise JaxsphError(f"unknown dtype {name!r}; choose float64 or float32") from None
 
 
-def _raise_overflow(support, capacity):
-    if float(support) > float(capacity) * (1 + 1e-12):
-        raise JaxsphError(
-            f"kernel support {float(support):.6g} is wider than the neighbourhood capacity "
-            f"{float(capacity):.6g}; rebuild with a larger max_ratio"
-        )
-
-
 @dataclass(frozen=True, eq=False)
 class Model:
     """Static configuration of a discretisation (see the module docstring)."""
@@ -95,11 +87,12 @@ class Model:
         """Refuse a kernel reaching past the neighbourhood (on the host when possible)."""
         if self.scheme.weights != "sph":
             return
-        support = self.kernel.kappa * width
+        support = self.kernel.support(width)
         try:
             value = float(support)
         except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
-            jax.debug.callback(_raise_overflow, support, self.neighbourhood.radius)
+            # traced (inside jit/grad): the same check runs on the host when the value exists
+            jax.debug.callback(lambda s: check_capacity(self.neighbourhood, float(s)), support)
             return
         check_capacity(self.neighbourhood, value)
 
@@ -143,7 +136,7 @@ def make_model(
     *,
     kernel="wendland-c2",
     max_width: float,
-    flux="hll",
+    flux=DEFAULT_FLUX,
     correction="m1",
     topography_fn: Callable | None = None,
     g: float = 9.81,
@@ -157,7 +150,7 @@ def make_model(
     if scheme.weights == "fv":
         nb = build(particles, left, right, offsets=1)
     else:
-        nb = build(particles, left, right, radius=kernel.kappa * float(max_width))
+        nb = build(particles, left, right, radius=kernel.support(float(max_width)))
     if topography_fn is None:
         def topography_fn(x):
             return np.zeros_like(x)

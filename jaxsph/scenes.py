@@ -80,10 +80,6 @@ class Scene:
     g: float = G
     notes: dict = field(default_factory=dict)
 
-    @property
-    def length(self):
-        return self.domain[1] - self.domain[0]
-
 
 def _lake(name, description, topo, level):
     def initial(x, Z, dtype=np.float64):

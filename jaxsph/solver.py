@@ -245,8 +245,10 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
         count = int(math.floor(t_final / float(save_every) + 1e-9))
         stops = [k * float(save_every) for k in range(1, count + 1) if k * float(save_every) < t_final]
         stops.append(t_final)
-    loop = _Loop(state, jnp.asarray(0.0, dtype), jnp.asarray(0),
-                 jnp.asarray(np.inf, dtype))
+    chunk_steps = int(chunk_steps)
+    if chunk_steps < 1:
+        raise JaxsphError(f"chunk_steps must be at least 1, got {chunk_steps}")
+    loop = _start(state, dtype)
     times, frames = [0.0], [State(np.asarray(state.h), np.asarray(state.q))]
     bar = Progress(t_final, label=label, enabled=progress)
     start = time.perf_counter()

@@ -135,3 +135,11 @@ def test_rollout_reports_the_largest_cfl_number():
     k = p.tendency()
     dt = 2.0 / float(np.max(np.asarray(k.rate)))
     assert float(p.rollout(3, dt=dt).max_courant) >= 2.0 * (1 - 1e-12)
+
+
+def test_integrate_refuses_empty_chunks_and_bad_steps():
+    p = jaxsph.setup("dam-stoker", 40)
+    with pytest.raises(jaxsph.JaxsphError, match="chunk_steps"):
+        integrate(p.model, p.state0, p.params, 1.0, chunk_steps=0)
+    with pytest.raises(jaxsph.JaxsphError, match="time step"):
+        integrate(p.model, p.state0, p.params, 1.0, dt=-0.1)
