@@ -182,9 +182,14 @@ class Result:
     def u(self) -> np.ndarray:
         return np.where(self.h > 0, self.q / np.where(self.h > 0, self.h, 1.0), 0.0)
 
+    @property
+    def scene_spec(self) -> Scene:
+        """The scene definition: the one the run used, else the registered one of that name."""
+        return self.scene_def if self.scene_def is not None else get_scene(self.scene)
+
     def exact(self, t: float | None = None):
         """Exact ``(h, q)`` at the particles (``None`` if the scene has none)."""
-        sc = self.scene_def if self.scene_def is not None else get_scene(self.scene)
+        sc = self.scene_spec
         if sc.exact is None:
             return None
         return sc.exact(self.x, self.Z, self.t if t is None else t)

@@ -21,9 +21,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _listing() -> str:
-    from .fluxes import FLUXES
-    from .integrators import INTEGRATORS
-    from .kernels import KERNELS
+    from .fluxes import DEFAULT_FLUX, FLUXES
+    from .integrators import DEFAULT_INTEGRATOR, INTEGRATORS
+    from .kernels import DEFAULT_KERNEL, KERNELS
     from .scenes import SCENES
     from .schemes import DEFAULT_SCHEME, SCHEMES
 
@@ -32,14 +32,18 @@ def _listing() -> str:
     lines.append("schemes:")
     lines += [f"  {name:20s} {'(default) ' if name == DEFAULT_SCHEME else ''}{s.summary}"
               for name, s in SCHEMES.items()]
-    lines.append("kernels:      " + ", ".join(KERNELS) + "   (default wendland-c2)")
-    lines.append("integrators:  " + ", ".join(INTEGRATORS) + "   (default euler)")
-    lines.append("fluxes:       " + ", ".join(FLUXES) + "   (default hll)")
+    lines.append("kernels:      " + ", ".join(KERNELS) + f"   (default {DEFAULT_KERNEL})")
+    lines.append("integrators:  " + ", ".join(INTEGRATORS) + f"   (default {DEFAULT_INTEGRATOR})")
+    lines.append("fluxes:       " + ", ".join(FLUXES) + f"   (default {DEFAULT_FLUX})")
     return "\n".join(lines)
 
 
 def _parser() -> argparse.ArgumentParser:
     from .api import DEFAULT_CFL, DEFAULT_PARTICLES, DEFAULT_RATIO
+    from .fluxes import DEFAULT_FLUX
+    from .integrators import DEFAULT_INTEGRATOR
+    from .kernels import DEFAULT_KERNEL
+    from .schemes import DEFAULT_SCHEME
 
     p = _Parser(prog="jaxsph", description="Well-balanced SPH-FV shallow-water solver (JAX).")
     sub = p.add_subparsers(dest="command", metavar="{list,run,demo}", parser_class=_Parser)
@@ -48,10 +52,10 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="simulate one scene")
     run.add_argument("scene")
     run.add_argument("--particles", type=int, default=DEFAULT_PARTICLES, help="interior particles N")
-    run.add_argument("--scheme", default="wb")
-    run.add_argument("--integrator", default="euler")
-    run.add_argument("--kernel", default="wendland-c2")
-    run.add_argument("--flux", default="hll")
+    run.add_argument("--scheme", default=DEFAULT_SCHEME)
+    run.add_argument("--integrator", default=DEFAULT_INTEGRATOR)
+    run.add_argument("--kernel", default=DEFAULT_KERNEL)
+    run.add_argument("--flux", default=DEFAULT_FLUX)
     run.add_argument("--ratio", type=float, default=DEFAULT_RATIO, help="kernel width l / dx")
     run.add_argument("--jitter", type=float, default=0.0, help="uniform jitter J: x += U[-J, J] dx")
     run.add_argument("--seed", type=int, default=0)

@@ -16,7 +16,6 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from ._errors import JaxsphError
-from .scenes import get_scene
 
 DPI = 120
 #: float64 machine epsilon, drawn as a reference line in :func:`plot_lake_errors`
@@ -39,20 +38,23 @@ def _save(fig, path):
     return fig
 
 
-def _exact_fn(scene_name):
-    """The scene's exact solution ``(x, Z, t) -> (h, q)``, or ``None`` (also for unknown scenes)."""
+def _scene(result):
+    """The result's scene definition, or ``None`` for an unknown scene."""
     try:
-        return get_scene(scene_name).exact
+        return result.scene_spec
     except JaxsphError:
         return None
 
 
-def _exact_label(scene_name):
-    try:
-        steady = get_scene(scene_name).kind == "steady"
-    except JaxsphError:
-        steady = False
-    return "exact steady state" if steady else "exact"
+def _exact_fn(result):
+    """The scene's exact solution ``(x, Z, t) -> (h, q)``, or ``None``."""
+    scene = _scene(result)
+    return None if scene is None else scene.exact
+
+
+def _exact_label(result):
+    scene = _scene(result)
+    return "exact steady state" if scene is not None and scene.kind == "steady" else "exact"
 
 
 def _default_title(result, t=None):
@@ -70,9 +72,9 @@ def plot_profile(result, path=None, title=None) -> Figure:
     top, bottom = axes[:, 0]
     x, Z, H = result.x, result.Z, result.H
     dry = result.h == 0
-    exact = _exact_fn(result.scene)
+    exact = _exact_fn(result)
     ref = None if exact is None else exact(x, Z, result.t)
-    label = _exact_label(result.scene)
+    label = _exact_label(result)
 
     top.fill_between(x, 0.0, Z, **_TOPO)
     top.plot(x, H, "-", color="C0", linewidth=1.2, label="free surface H = h + Z")
@@ -213,7 +215,7 @@ def animate(result, path, fps=10) -> None:
         raise JaxsphError("the result has no history to animate (fewer than 2 frames); "
                           "run simulate(..., save_every=SECONDS) to keep frames")
     x, Z = result.x, result.Z
-    exact = _exact_fn(result.scene)
+    exact = _exact_fn(result)
     refs = None if exact is None else [exact(x, Z, t)[0] + Z for t in times]
 
     fig, axes = _figure(1, 1, (8, 4))
@@ -224,7 +226,7 @@ def animate(result, path, fps=10) -> None:
     exact_line = None
     if refs is not None:
         (exact_line,) = ax.plot(x, refs[0], "--", color="k", linewidth=1.0,
-                                label=_exact_label(result.scene))
+                                label=_exact_label(result))
     every = np.concatenate([hist_h + Z, Z[None, :]] + ([np.stack(refs)] if refs else []))
     lo, hi = float(every.min()), float(every.max())
     pad = 0.05 * (hi - lo) if hi > lo else 0.05 * max(abs(hi), 1.0)

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 
 from .api import Result, simulate
-from .scenes import get_scene
 from .schemes import SCHEMES
 
 STEADY_SCENES = ("bump-subcritical", "bump-transcritical", "bump-shock")
@@ -22,7 +21,7 @@ LAKE_SCENES = ("lake-immersed", "lake-emerged")
 def lake_errors(result: Result) -> dict:
     """``max |H - H0|`` over the initially wet particles, ``max |q|``, and whether every dry
     particle stayed exactly dry."""
-    scene = get_scene(result.scene)
+    scene = result.scene_spec
     level = scene.notes["level"]
     h0 = scene.initial(result.x, result.Z)[0]
     wet = h0 > 0

@@ -51,11 +51,16 @@ def test_profile_marks_dry_particles(lake):
 
 
 def test_profile_without_exact_solution(lake, tmp_path):
-    custom = dataclasses.replace(lake, scene="my-own-scene")  # not a registered scene
-    path = tmp_path / "custom.png"
-    fig = plotting.plot_profile(custom, path)
-    assert _magic(path, 8) == PNG_MAGIC
-    assert not any("exact" in s for s in _labels(fig.axes[0]))
+    # a user's own scene without an exact solution, carried by the result
+    own = dataclasses.replace(lake.scene_def, name="my-own-scene", exact=None)
+    custom = dataclasses.replace(lake, scene="my-own-scene", scene_def=own)
+    # ... and a result that only names a scene that is not registered
+    unknown = dataclasses.replace(lake, scene="my-own-scene", scene_def=None)
+    for i, result in enumerate((custom, unknown)):
+        path = tmp_path / f"custom{i}.png"
+        fig = plotting.plot_profile(result, path)
+        assert _magic(path, 8) == PNG_MAGIC
+        assert not any("exact" in s for s in _labels(fig.axes[0]))
 
 
 def test_convergence_png(tmp_path):
