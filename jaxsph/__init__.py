@@ -27,15 +27,17 @@ from .particles import ParticleSet, from_positions, jittered, lattice  # noqa: E
 from .scenes import SCENES, Scene, get_scene, load_scene_file  # noqa: E402
 from .schemes import SCHEMES, get_scheme  # noqa: E402
 from .solver import Rollout, integrate, rollout, step  # noqa: E402
+from .weights import WEIGHTS, FiniteVolumeParticles, KernelGradients, Voronoi, get_weights  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "EFFECTS", "FLUXES", "INTEGRATORS", "KERNELS", "SCENES", "SCHEMES",
-    "Chezy", "DarcyWeisbach", "EffectFields", "ExplicitRK", "Inflow", "JaxsphError", "Kernel",
-    "Manning", "Model", "Outflow", "ParticleSet", "Params", "Periodic", "Problem", "Rain",
-    "Result", "Rollout", "Scene", "State", "Term", "Transmissive", "Wall", "WaterBudget",
+    "EFFECTS", "FLUXES", "INTEGRATORS", "KERNELS", "SCENES", "SCHEMES", "WEIGHTS",
+    "Chezy", "DarcyWeisbach", "EffectFields", "ExplicitRK", "FiniteVolumeParticles", "Inflow",
+    "JaxsphError", "Kernel", "KernelGradients", "Manning", "Model", "Outflow", "ParticleSet", "Params", "Periodic", "Problem", "Rain",
+    "Result", "Rollout", "Scene", "State", "Term", "Transmissive", "Voronoi", "Wall", "WaterBudget",
     "check_params", "check_state", "from_positions", "get_kernel", "get_scene", "get_scheme",
+    "get_weights",
     "integrate", "jittered", "lattice", "load_scene_file", "make_model", "rollout", "run",
     "setup", "simulate", "step", "water_budget",
 ]

@@ -21,11 +21,11 @@ from .fluxes import DEFAULT_FLUX
 from .integrators import DEFAULT_INTEGRATOR, get_integrator
 from .kernels import DEFAULT_KERNEL, get_kernel
 from .model import Model, Params, State, get_dtype, make_model
-from .operators import CORRECTIONS
 from .particles import ParticleSet, jittered, lattice
 from .scenes import Scene, call_user_code, get_scene
 from .schemes import DEFAULT_SCHEME, get_scheme
 from .solver import Rollout, check_cfl, check_max_dt, integrate, rollout, warm_up
+from .weights import CORRECTIONS, get_weights
 
 DEFAULT_RATIO = 1.3
 DEFAULT_CFL = 0.9
@@ -46,15 +46,17 @@ def check_state(state: State) -> None:
         raise JaxsphError(f"negative depth in the state: h[{i}] = {h[i]:.3e}")
 
 
-def check_params(params: Params, n: int) -> None:
+def check_params(params: Params, n: int, datum_free: bool = False) -> None:
+    """Refuse malformed or non-finite parameters; a negative topography too unless the scheme is
+    datum-free (``Scheme.datum_free``: it uses differences of ``Z`` only)."""
     z = np.asarray(params.topography)
     if z.shape != (n,):
         raise JaxsphError(f"topography must have one value per particle ({n}), got shape {z.shape}")
     if not np.all(np.isfinite(z)):
         raise JaxsphError("topography contains NaN or infinite values")
-    if np.any(z < 0):
+    if not datum_free and np.any(z < 0):
         raise JaxsphError(
-            f"topography must be non-negative (min Z = {z.min():.3e}); the scheme needs "
+            f"topography must be non-negative (min Z = {z.min():.3e}) for this scheme: it needs "
             "H = h + Z > 0 where wet, so shift the datum so that min Z >= 0"
         )
     width = float(np.asarray(params.kernel_width))
@@ -87,7 +89,9 @@ class Problem:
 
     @property
     def w(self) -> np.ndarray:
-        return self.model.particles.w
+        """Volumes of the particles under the model's weight family at the problem's kernel
+        width (Voronoi lengths for ``sph`` and ``fv``, ``int psi_i`` for ``fvpm``)."""
+        return np.asarray(self.model.operator(self.params.kernel_width).volumes, dtype=np.float64)
 
     @property
     def dx(self) -> float:
@@ -108,7 +112,7 @@ class Problem:
         params = self.params if params is None else params
         if all(_is_concrete(v) for v in jax.tree_util.tree_leaves((state, params))):
             check_state(state)
-            check_params(params, self.model.n)
+            check_params(params, self.model.n, self.model.scheme.datum_free)
         if "cfl" in options:
             check_cfl(options["cfl"])
         options.setdefault("max_dt", self.scene.max_dt)
@@ -147,11 +151,14 @@ def make_particles(scene: Scene, n_particles: int, jitter: float = 0.0, seed: in
 def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DEFAULT_SCHEME,
           kernel=DEFAULT_KERNEL, ratio: float = DEFAULT_RATIO, jitter: float = 0.0, seed: int = 0,
           flux=DEFAULT_FLUX, correction="m1", max_ratio: float | None = None, dtype="float64",
-          particles: ParticleSet | None = None) -> Problem:
+          particles: ParticleSet | None = None, weights=None) -> Problem:
     """Discretise ``scene`` on ``n_particles`` interior particles.
 
     ``ratio = l / dx`` sets the kernel width ``l`` (``dx = L / N``); the neighbourhood is built
     for ``max_ratio`` (default ``ratio``), the widest kernel the problem will be asked to use.
+    ``weights`` picks the pair-weight family ("sph", "fv", "fvpm" or a family value, see
+    :mod:`jaxsph.weights`); by default the scheme's own on a lattice and "fvpm" in place of
+    kernel gradients on any other particle set.
     """
     scene = get_scene(scene)
     get_scheme(scheme)
@@ -159,6 +166,8 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
     dtype = get_dtype(dtype)
     if correction not in CORRECTIONS:
         raise JaxsphError(f"unknown correction {correction!r}; choose one of: {', '.join(CORRECTIONS)}")
+    if weights is not None:
+        get_weights(weights)
     ratio = float(ratio)
     if not (math.isfinite(ratio) and ratio > 0):
         raise JaxsphError(f"kernel ratio l/dx must be positive, got {ratio}")
@@ -169,14 +178,14 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
         particles = make_particles(scene, n_particles, jitter, seed)
     dx = particles.mean_spacing
     model = make_model(particles, scheme, scene.left, scene.right, kernel=kernel,
-                       max_width=max_ratio * dx, flux=flux, correction=correction,
+                       max_width=max_ratio * dx, flux=flux, weights=weights, correction=correction,
                        topography_fn=lambda x: _call_scene(scene, "topography", x), g=scene.g, dtype=dtype,
                        effects=scene.effects)
     z, h0, q0 = _scene_arrays(scene, particles, dtype)
     state0 = State(jnp.asarray(h0, dtype), jnp.asarray(q0, dtype))
     params = Params(topography=jnp.asarray(z, dtype), kernel_width=jnp.asarray(ratio * dx, dtype),
                     effects=initial_parameters(model.effects, particles.x, dtype))
-    check_params(params, particles.n)
+    check_params(params, particles.n, model.scheme.datum_free)
     return Problem(scene, model, state0, params, ratio)
 
 
@@ -188,6 +197,7 @@ class Result:
     scheme: str
     integrator: str
     kernel: str
+    weights: str
     ratio: float
     jitter: float
     x: np.ndarray
@@ -256,6 +266,7 @@ class Result:
             steps=np.int64(self.steps), residual=np.float64(self.residual),
             times=self.times, history_h=self.history_h, history_q=self.history_q,
             scene=self.scene, scheme=self.scheme, integrator=self.integrator, kernel=self.kernel,
+            weights=self.weights,
             ratio=np.float64(self.ratio), jitter=np.float64(self.jitter),
             effects=describe(self.scene_spec.effects),
         )
@@ -288,8 +299,8 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
     return Result(
         scene=scene.name, scheme=model.scheme.name,
         integrator=get_integrator(integrator).name,
-        kernel=model.kernel.name, ratio=problem.ratio, jitter=model.particles.jitter,
-        x=np.asarray(model.particles.x), w=np.asarray(model.particles.w),
+        kernel=model.kernel.name, weights=model.weights.name, ratio=problem.ratio,
+        jitter=model.particles.jitter, x=np.asarray(model.particles.x), w=problem.w,
         h=np.asarray(out.state.h, dtype=np.float64), q=np.asarray(out.state.q, dtype=np.float64),
         Z=np.asarray(problem.params.topography, dtype=np.float64), t=out.t, steps=out.steps,
         residual=out.residual, converged=out.converged, wall_time=out.wall_time,
@@ -303,17 +314,19 @@ def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme
              jitter: float = 0.0, seed: int = 0, t_final: float | None = None,
              cfl: float = DEFAULT_CFL, dt: float | None = None, flux=DEFAULT_FLUX, correction="m1",
              steady_tol: float | None = None, save_every: float | None = None,
-             progress: bool = False, dtype="float64", max_dt: float | None = None) -> Result:
+             progress: bool = False, dtype="float64", max_dt: float | None = None,
+             weights=None) -> Result:
     """Simulate a named scene and return a :class:`Result`.
 
     Steady scenes run until the residual (see :mod:`jaxsph.solver`) falls below the scene's
     tolerance (``steady_tol`` overrides it) or until their maximum time; giving ``t_final``
     runs to exactly that time instead. Other scenes stop at their reference time unless
     ``t_final`` is given. ``save_every`` (seconds) keeps frames in ``history_h/q``.
-    ``max_dt`` caps the CFL step (default: the scene's ``max_dt``, if any).
+    ``max_dt`` caps the CFL step (default: the scene's ``max_dt``, if any). ``weights`` picks
+    the pair-weight family (see :func:`setup`).
     """
     problem = setup(scene, n_particles, scheme=scheme, kernel=kernel, ratio=ratio, jitter=jitter,
-                    seed=seed, flux=flux, correction=correction, dtype=dtype)
+                    seed=seed, flux=flux, correction=correction, dtype=dtype, weights=weights)
     return run(problem, integrator=integrator, t_final=t_final, cfl=cfl, dt=dt,
                steady_tol=steady_tol, save_every=save_every, progress=progress, max_dt=max_dt)
 

@@ -58,12 +58,12 @@ def boundary_operator(op: PairOperator) -> PairOperator:
     k = np.arange(1, K + 1)[:, None]
     interior_pair = (a >= K) & (a + k <= K + n - 1)
     keep = jnp.asarray(~interior_pair, op.right_weighted.dtype)
-    return PairOperator(op.right_weighted * keep, op.left_weighted * keep)
+    return PairOperator(op.right_weighted * keep, op.left_weighted * keep, op.volumes)
 
 
 def volume_rates(model, frozen, boundary_op, state, t):
     """``(source, outflow)`` volume rates (m^2/s) at ``(state, t)``."""
-    w = jnp.asarray(model.particles.w, model.dtype)
+    w = frozen.operator.volumes
     h_ext, q_ext = model.extend(state)
     f = fields(h_ext, q_ext, frozen.topography, model.g)
     through_ends = model.scheme.tendency(f, boundary_op, model.g, model.flux).dh
@@ -87,8 +87,7 @@ def water_budget(problem, n_steps: int, *, integrator="euler", cfl=0.9, dt=None,
         max_dt = problem.scene.max_dt
     check_max_dt(max_dt)
     check_state(problem.state0)
-    check_params(params, model.n)
-    w = jnp.asarray(model.particles.w, model.dtype)
+    check_params(params, model.n, model.scheme.datum_free)
 
     @jax.jit
     def run(state0):
@@ -106,6 +105,7 @@ def water_budget(problem, n_steps: int, *, integrator="euler", cfl=0.9, dt=None,
 
         zero = jnp.zeros((), model.dtype)
         (s, t, src, out), _ = jax.lax.scan(body, (state0, zero, zero, zero), None, length=n_steps)
+        w = frozen.operator.volumes
         return jnp.sum(w * state0.h), jnp.sum(w * s.h), src, out, t
 
     start, end, src, out, t = (float(v) for v in run(problem.state0))

@@ -27,14 +27,17 @@ def _listing() -> str:
     from .effects import EFFECTS, describe
     from .scenes import SCENES
     from .schemes import DEFAULT_SCHEME, SCHEMES
+    from .weights import WEIGHTS
 
     lines = [f"scenes:  {'':20s} {'kind':9s} {'effects':32s} description"]
     lines += [f"  {name:20s} {s.kind:9s} {describe(s.effects):32s} {s.description}"
               for name, s in SCENES.items()]
     lines.append("  (or your own: jaxsph run path/to/file.py:NAME, NAME a jaxsph.Scene)")
     lines.append("schemes:")
-    lines += [f"  {name:20s} {'(default) ' if name == DEFAULT_SCHEME else ''}{s.summary}"
-              for name, s in SCHEMES.items()]
+    lines += [f"  {name:20s} {'(default) ' if name == DEFAULT_SCHEME else ''}{s.summary} "
+              f"[weights {s.weights.name}]" for name, s in SCHEMES.items()]
+    lines.append("weights:      " + ", ".join(WEIGHTS)
+                 + "   (default: the scheme's on a lattice, fvpm for sph on other particle sets)")
     lines.append("kernels:      " + ", ".join(KERNELS) + f"   (default {DEFAULT_KERNEL})")
     lines.append("integrators:  " + ", ".join(INTEGRATORS) + f"   (default {DEFAULT_INTEGRATOR})")
     lines.append("fluxes:       " + ", ".join(FLUXES) + f"   (default {DEFAULT_FLUX})")
@@ -59,6 +62,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--particles", type=int, default=DEFAULT_PARTICLES, help="interior particles N")
     run.add_argument("--scheme", default=DEFAULT_SCHEME)
     run.add_argument("--integrator", default=DEFAULT_INTEGRATOR)
+    run.add_argument("--weights", default=None,
+                     help="pair weights: sph, fv or fvpm (default: the scheme's on a lattice, "
+                          "fvpm in place of sph on jittered particles)")
     run.add_argument("--kernel", default=DEFAULT_KERNEL)
     run.add_argument("--flux", default=DEFAULT_FLUX)
     run.add_argument("--ratio", type=float, default=DEFAULT_RATIO, help="kernel width l / dx")
@@ -100,7 +106,7 @@ def _run(args) -> None:
                  kernel=args.kernel, ratio=args.ratio, jitter=args.jitter, seed=args.seed,
                  t_final=args.t_final, cfl=args.cfl, flux=args.flux, steady_tol=args.steady_tol,
                  save_every=args.save_every, progress=not args.quiet, dtype=args.dtype,
-                 max_dt=args.max_dt)
+                 max_dt=args.max_dt, weights=args.weights)
     status = ""
     if r.converged is not None:
         state = "steady" if r.converged else "NOT steady (maximum time reached)"
@@ -108,7 +114,7 @@ def _run(args) -> None:
     from .effects import describe
 
     effects = describe(r.scene_spec.effects)
-    print(f"{r.scene}: scheme {r.scheme}, N = {r.n}, effects {effects}, t = {r.t:.6g} s, "
+    print(f"{r.scene}: scheme {r.scheme}, weights {r.weights}, N = {r.n}, effects {effects}, t = {r.t:.6g} s, "
           f"{r.steps} steps, {r.wall_time:.2f} s (+{r.compile_time:.2f} s compile){status}")
     if r.exact() is not None:
         print(f"L1 error of h against the exact solution: {r.l1_error():.4e}")

@@ -24,13 +24,16 @@ class Kernel:
     """A normalised 1D kernel with support radius ``kappa * l``.
 
     ``value(r, l)`` returns ``W(|r|, l)``; ``derivative(r, l)`` returns ``dW/dr`` at ``r >= 0``
-    (it is <= 0 there: all kernels here decrease monotonically).
+    (it is <= 0 there: all kernels here decrease monotonically). ``knots`` are the interior
+    break points of its polynomial pieces in units of ``l`` (besides ``0`` and ``kappa``), which
+    quadratures of kernel products must split at.
     """
 
     name: str
     kappa: float
     value: Callable
     derivative: Callable
+    knots: tuple = ()
 
     def support(self, l):
         """Support radius ``R = kappa * l``."""
@@ -93,7 +96,7 @@ def _cubic_spline_derivative(r, l):
 KERNELS = {
     "wendland-c2": Kernel("wendland-c2", 2.0, _wendland_c2_value, _wendland_c2_derivative),
     "wendland-c4": Kernel("wendland-c4", 2.0, _wendland_c4_value, _wendland_c4_derivative),
-    "cubic-spline": Kernel("cubic-spline", 2.0, _cubic_spline_value, _cubic_spline_derivative),
+    "cubic-spline": Kernel("cubic-spline", 2.0, _cubic_spline_value, _cubic_spline_derivative, knots=(1.0,)),
 }
 DEFAULT_KERNEL = "wendland-c2"
 

@@ -27,9 +27,10 @@ from .effects import EffectFields, check_effects, initial_parameters, total_term
 from .fluxes import DEFAULT_FLUX, get_flux
 from .kernels import Kernel, get_kernel
 from .neighbours import Neighbourhood, build, check_capacity
-from .operators import PairOperator, fv_operator, sph_operator
+from .operators import PairOperator
 from .particles import ParticleSet
 from .schemes import Scheme, Tendency, fields, get_scheme
+from .weights import KernelGradients, get_weights
 
 
 class State(NamedTuple):
@@ -82,7 +83,7 @@ class Model:
     scheme: Scheme
     flux: Callable
     kernel: Kernel
-    correction: str
+    weights: object  # a weight family (jaxsph.weights)
     left: object
     right: object
     ghost_topography: tuple  # scene Z at (left, right) ghost positions
@@ -96,23 +97,22 @@ class Model:
 
     # -- parameter-dependent, time-independent -------------------------------------------
     def check_width(self, width) -> None:
-        """Refuse a kernel reaching past the neighbourhood (on the host when possible)."""
-        if self.scheme.weights != "sph":
+        """Refuse pairs reaching past the neighbourhood (on the host when possible)."""
+        reach = self.weights.reach(self.kernel, width)
+        if reach is None:
             return
-        support = self.kernel.support(width)
         try:
-            value = float(support)
+            value = float(reach)
         except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
             # traced (inside jit/grad): the same check runs on the host when the value exists
-            jax.debug.callback(lambda s: check_capacity(self.neighbourhood, float(s)), support)
+            jax.debug.callback(lambda s: check_capacity(self.neighbourhood, float(s)), reach)
             return
         check_capacity(self.neighbourhood, value)
 
     def operator(self, width) -> PairOperator:
-        if self.scheme.weights == "fv":
-            return fv_operator(self.neighbourhood, self.dtype)
+        """Pair weights and volumes of the model's weight family at kernel width ``width``."""
         self.check_width(width)
-        return sph_operator(self.neighbourhood, self.kernel, width, self.correction, self.dtype)
+        return self.weights.operator(self.neighbourhood, self.kernel, width, self.dtype)
 
     def extended_topography(self, topography):
         nb = self.neighbourhood
@@ -174,8 +174,31 @@ class Model:
         """What effects read besides the state: interior positions, weights, topography, g."""
         K, n = self.neighbourhood.offsets, self.n
         return EffectFields(x=jnp.asarray(self.particles.x, self.dtype),
-                            w=jnp.asarray(self.particles.w, self.dtype),
+                            w=frozen.operator.volumes,
                             Z=frozen.topography[K : K + n], g=self.g)
+
+
+def default_weights(scheme: Scheme, particles: ParticleSet):
+    """The scheme's own family on a lattice; on any other particle set, the consistent
+    finite-volume-particle weights in place of kernel gradients (their zeroth moment vanishes)."""
+    family = scheme.weights
+    if isinstance(family, KernelGradients) and particles.spacing is None:
+        return get_weights("fvpm")
+    return family
+
+
+def resolve_weights(weights, correction, scheme: Scheme, particles: ParticleSet):
+    """The weight family a model uses: ``weights`` (name or value), else the default one;
+    ``correction`` sets the first-moment correction of kernel-gradient weights."""
+    if weights is None and correction != "m1":
+        weights = "sph"  # a first-moment correction only exists for kernel gradients
+    family = default_weights(scheme, particles) if weights is None else get_weights(weights)
+    if isinstance(family, KernelGradients):
+        return KernelGradients(correction) if correction != family.correction else family
+    if correction != "m1":
+        raise JaxsphError(f"correction={correction!r} applies to kernel-gradient weights (sph) only, "
+                          f"not to {family.name}")
+    return family
 
 
 def make_model(
@@ -187,22 +210,29 @@ def make_model(
     kernel="wendland-c2",
     max_width: float,
     flux=DEFAULT_FLUX,
+    weights=None,
     correction="m1",
     topography_fn: Callable | None = None,
     g: float = 9.81,
     dtype="float64",
     effects=(),
 ) -> Model:
-    """Assemble a :class:`Model`; ``max_width`` is the largest kernel width it must support."""
+    """Assemble a :class:`Model`; ``max_width`` is the largest kernel width it must support.
+
+    ``weights`` is a weight family or its name (:mod:`jaxsph.weights`); ``None`` picks
+    :func:`default_weights`. ``correction`` ("m1" or "none") applies to kernel-gradient weights.
+    """
     effects = check_effects(effects)
     scheme = get_scheme(scheme)
     kernel = get_kernel(kernel)
     dtype = get_dtype(dtype)
     check_pair(left, right)
-    if scheme.weights == "fv":
+    family = resolve_weights(weights, correction, scheme, particles)
+    reach = family.reach(kernel, float(max_width))
+    if reach is None:
         nb = build(particles, left, right, offsets=1)
     else:
-        nb = build(particles, left, right, radius=kernel.support(float(max_width)))
+        nb = build(particles, left, right, radius=float(reach))
     if topography_fn is None:
         def topography_fn(x):
             return np.zeros_like(x)
@@ -212,7 +242,7 @@ def make_model(
     )
     ghosts = (("left", left, nb.left_ghost_x, z_ghost[0]), ("right", right, nb.right_ghost_x, z_ghost[1]))
     for side, bc, x, z in ghosts:
-        if bc.uses_scene_topography and not np.all(z >= 0):
+        if bc.uses_scene_topography and not scheme.datum_free and not np.all(z >= 0):
             raise JaxsphError(
                 f"the scene's topography is negative (min {np.min(z):.3e}) at the {side} ghost "
                 f"particles, x in [{np.min(x):.6g}, {np.max(x):.6g}]; the scheme needs Z >= 0 "
@@ -224,7 +254,7 @@ def make_model(
         scheme=scheme,
         flux=get_flux(flux),
         kernel=kernel,
-        correction=correction,
+        weights=family,
         left=left,
         right=right,
         ghost_topography=z_ghost,

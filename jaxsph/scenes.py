@@ -11,9 +11,10 @@ run it calls for:
 * ``unsteady``: stops at its reference time ``t_final``.
 
 Bump topography (Goutal & Maurel 1997): ``Z = max(0, 0.2 - 0.05 (x - 10)^2)`` on ``[0, 25]``.
-Datum: all scenes have ``min Z >= 0`` so that ``H = h + Z > 0`` where wet (DESIGN section 1);
-scenes from the literature with another datum are shifted by a constant (``notes["datum_shift"]``),
-which changes neither ``h`` nor ``q``.
+Datum: all scenes have ``min Z >= 0``, which scheme ``poster`` needs (``H = h + Z > 0`` where
+wet, DESIGN section 1; the other schemes use differences of ``Z`` only); scenes from the
+literature with another datum are shifted by a constant (``notes["datum_shift"]``), which
+changes neither ``h`` nor ``q``.
 
 A user's own scene is a :class:`Scene` value; the callbacks are
 

@@ -13,6 +13,23 @@ particle, and collect them with :func:`jaxsph.operators.pair_sum`. Notation: ``P
 with ``F`` the flux of the flat system ``Phi = (H, Hu)`` and ``X_ij`` upwind in ``F^H``. At a lake
 at rest every pair term is exactly zero.
 
+All of ``H``, ``X`` and ``F`` above are taken in the pair's own frame. Datum-free: inside pair
+``(i, j)`` everything is measured from the local datum
+``Z_ref = min(Z_i, Z_j)``: ``H' = H - Z_ref``, ``X' = h / H'``, and the flat flux is evaluated on
+``(H', H' u)``; only differences of ``Z`` enter, so adding a constant to the topography changes
+the result by round-off only. Equal ``H`` give equal ``H'`` bit for bit (lake at rest exact).
+
+Shorelines: every pair with one side at most ``FILM_DEPTH`` deep uses the
+hydrostatic-reconstruction pair terms instead (``F^h``, ``F^q - P(h*_i)`` of
+:func:`_hydrostatic_pair`): water reaches a dry particle only once the free surface is above its
+bed, so no films run ahead of an advancing front, and a dry bank no longer pushes a thinning film
+with a full ``g dZ^2/4``. The switch is per pair, so the mass flux stays single-valued
+(conservative), and both branches vanish at rest.
+
+Exact zeros: every momentum pair term ``F^mom - P_i`` is evaluated by :func:`_pair_terms` as the
+flux of ``f - P_i`` (see there), so that a pair at rest gives an exact zero whatever fused
+multiply-adds the compiler forms.
+
 ``poster`` (faithful reconstruction of the poster's source discretisation)::
 
     dq_i/dt = - sum_j 2 w_j X_ij F^Hu_ij Psi_ij + s_i
@@ -50,9 +67,12 @@ import jax.numpy as jnp
 from ._errors import JaxsphError
 from .fluxes import max_speed, wave_speeds
 from .operators import PairOperator, abs_pair_sum, pair_sum
+from .weights import KernelGradients, Voronoi
 
 #: depth below which the velocity ``q/h`` is taken as zero (metres)
 DRY_DEPTH = 1e-10
+#: ``wb``: depth at or below which a particle counts as a shoreline film (metres)
+FILM_DEPTH = 1e-6
 #: relative size of the poster's ``Xbar`` denominator below which it counts as zero
 POSTER_GUARD = 1e-12
 
@@ -151,15 +171,59 @@ def _rate(op, speeds):
     return 2.0 * abs_pair_sum(op, speeds)
 
 
+def _local_frame(L: Fields, R: Fields):
+    """Pair-local datum ``Z_ref = min(Z_L, Z_R)``: ``H' = H - Z_ref`` (from ``H``, so equal free
+    surfaces stay bitwise equal) and ``X' = h / H'`` (0 where ``H' = 0``, at most 1)."""
+    z_ref = jnp.minimum(L.Z, R.Z)
+    frames = []
+    for F in (L, R):
+        big_h = F.H - z_ref
+        x = jnp.minimum(_safe_divide(F.h, big_h, big_h > 0), 1.0)
+        frames.append(F._replace(H=big_h, X=x))
+    return frames
+
+
+def _pair_terms(phi_l, phi_r, a_l, a_r, p_l, p_r, s_l, s_r, g, flux):
+    """Mass flux and the momentum terms ``F^mom - P_L`` and ``F^mom - P_R`` of a pair, where the
+    momentum fluxes are ``a + P`` (advective part ``a``, pressure ``P = g p^2/2``).
+
+    HLL and Rusanov are linear in ``(f_L, f_R)``, so ``F(f) - P_i = F(f - P_i)``; evaluating the
+    flux on the shifted fluxes, with ``P_R - P_L = g/2 (p_R - p_L)(p_R + p_L)``, gives an exact
+    zero for equal states however the compiler contracts ``a * b - c`` into FMAs."""
+    dp = 0.5 * g * (p_r - p_l) * (p_r + p_l)
+    mass, mom_l = flux(phi_l, phi_r, (phi_l[1], a_l), (phi_r[1], a_r + dp), s_l, s_r)
+    _, mom_r = flux(phi_l, phi_r, (phi_l[1], a_l - dp), (phi_r[1], a_r), s_l, s_r)
+    return mass, mom_l, mom_r, max_speed(s_l, s_r)
+
+
+def _hydrostatic_pair(L: Fields, R: Fields, g, flux):
+    """Hydrostatic-reconstruction pair terms (mass flux, momentum terms seen from L and R, speed)
+    in the form ``F^q - P(h*_i)`` that matches ``wb``'s ``X (F^Hu - P(H_i))``."""
+    z_star = jnp.maximum(L.Z, R.Z)
+    h_l = jnp.maximum(L.H - z_star, 0.0)
+    h_r = jnp.maximum(R.H - z_star, 0.0)
+    s_l, s_r = wave_speeds(L.u, _safe_sqrt(g * h_l), R.u, _safe_sqrt(g * h_r))
+    q_l, q_r = h_l * L.u, h_r * R.u
+    return _pair_terms((h_l, q_l), (h_r, q_r), q_l * L.u, q_r * R.u, h_l, h_r, s_l, s_r, g, flux)
+
+
 def wb(f: Fields, op: PairOperator, g, flux) -> Tendency:
     mass, mom_l, mom_r, lam = [], [], [], []
     for L, R in _rows(f, op.offsets, op.n):
-        f_h, f_hu, speed = flat_flux(L, R, g, flux)
-        x = upwind(f_h, L.X, R.X)
-        mass.append(x * f_h)
-        mom_l.append(x * (f_hu - _pressure(L.H, g)))
-        mom_r.append(x * (f_hu - _pressure(R.H, g)))
-        lam.append(speed)
+        Lp, Rp = _local_frame(L, R)
+        # flat flux on (H', H' u), speeds from the physical depth
+        s_l, s_r = wave_speeds(L.u, L.c, R.u, R.c)
+        hu_l, hu_r = Lp.H * L.u, Rp.H * R.u
+        f_h, t_l, t_r, speed = _pair_terms((Lp.H, hu_l), (Rp.H, hu_r), hu_l * L.u, hu_r * R.u,
+                                           Lp.H, Rp.H, s_l, s_r, g, flux)
+        x = upwind(f_h, Lp.X, Rp.X)
+        # shoreline pair: one side at most a film
+        shore = jnp.minimum(L.h, R.h) <= FILM_DEPTH
+        s_h, s_ml, s_mr, s_speed = _hydrostatic_pair(L, R, g, flux)
+        mass.append(jnp.where(shore, s_h, x * f_h))
+        mom_l.append(jnp.where(shore, s_ml, x * t_l))
+        mom_r.append(jnp.where(shore, s_mr, x * t_r))
+        lam.append(jnp.where(shore, s_speed, speed))
     return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
 
 
@@ -217,13 +281,10 @@ def naive(f: Fields, op: PairOperator, g, flux) -> Tendency:
 def hydrostatic(f: Fields, op: PairOperator, g, flux) -> Tendency:
     mass, mom_l, mom_r, lam = [], [], [], []
     for L, R in _rows(f, op.offsets, op.n):
-        z_star = jnp.maximum(L.Z, R.Z)
-        h_l = jnp.maximum(L.H - z_star, 0.0)
-        h_r = jnp.maximum(R.H - z_star, 0.0)
-        f_h, f_q, speed = physical_flux(h_l, L.u, h_r, R.u, g, flux)
+        f_h, t_l, t_r, speed = _hydrostatic_pair(L, R, g, flux)
         mass.append(f_h)
-        mom_l.append(f_q - _pressure(h_l, g) - L.q * L.u)
-        mom_r.append(f_q - _pressure(h_r, g) - R.q * R.u)
+        mom_l.append(t_l - L.q * L.u)
+        mom_r.append(t_r - R.q * R.u)
         lam.append(speed)
     return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
 
@@ -234,20 +295,22 @@ class Scheme:
 
     name: str
     tendency: Callable
-    weights: str  # "sph" (kernel gradients) or "fv" (Voronoi cells)
+    weights: object  # its default weight family (jaxsph.weights) on a lattice
     summary: str
+    datum_free: bool = True  # uses differences of Z only: any datum, negative Z included
 
 
 SCHEMES = {
-    "wb": Scheme("wb", wb, "sph",
+    "wb": Scheme("wb", wb, KernelGradients(),
                  "well balanced on any particle set (wet/dry too); mass conservative"),
-    "poster": Scheme("poster", poster, "sph",
-                     "the poster's source term; balanced where Xbar exists (lattice), not on disordered particles"),
-    "naive": Scheme("naive", naive, "sph",
+    "poster": Scheme("poster", poster, KernelGradients(),
+                     "the poster's source term; balanced where Xbar exists (lattice), not on disordered particles",
+                     datum_free=False),
+    "naive": Scheme("naive", naive, KernelGradients(),
                     "physical HLL + pointwise source; not well balanced (error O(dx))"),
-    "hydrostatic": Scheme("hydrostatic", hydrostatic, "sph",
+    "hydrostatic": Scheme("hydrostatic", hydrostatic, KernelGradients(),
                           "Audusse hydrostatic reconstruction per pair; well balanced, mass conservative"),
-    "fv": Scheme("fv", hydrostatic, "fv",
+    "fv": Scheme("fv", hydrostatic, Voronoi(),
                  "first-order finite volumes + hydrostatic reconstruction on the Voronoi cells"),
 }
 DEFAULT_SCHEME = "wb"

@@ -37,28 +37,32 @@ def particles_label(jitter: float) -> str:
 
 
 def lake_study(n: int, schemes=tuple(SCHEMES), scenes=LAKE_SCENES, jitters=(0.0, 0.4),
-               t_final: float | None = None, seed: int = 0, progress: bool = False) -> list[dict]:
-    """Lake-at-rest errors per scene, particle set and scheme."""
+               t_final: float | None = None, seed: int = 0, progress: bool = False,
+               weights=None) -> list[dict]:
+    """Lake-at-rest errors per scene, particle set and scheme (``weights``: as in ``simulate``)."""
     rows = []
     for scene in scenes:
         for jitter in jitters:
             for scheme in schemes:
                 r = simulate(scene, n, scheme=scheme, jitter=jitter, seed=seed, t_final=t_final,
-                             progress=progress)
-                rows.append({"scene": scene, "particles": particles_label(jitter), "scheme": scheme,
+                             progress=progress, weights=weights)
+                label = particles_label(jitter) if jitter == 0 else f"{particles_label(jitter)}, {r.weights}"
+                rows.append({"scene": scene, "particles": label, "scheme": scheme, "weights": r.weights,
                              "n": n, "t": r.t, "steps": r.steps, **lake_errors(r),
                              "wall_time": r.wall_time, "result": r})
     return rows
 
 
-def accuracy_study(scenes, schemes, sizes, jitter: float = 0.0, progress: bool = False) -> list[dict]:
+def accuracy_study(scenes, schemes, sizes, jitter: float = 0.0, progress: bool = False,
+                   weights=None) -> list[dict]:
     """L1 error of ``h`` against the exact solution, with wall time (compile excluded)."""
     rows = []
     for scene in scenes:
         for scheme in schemes:
             for n in sizes:
-                r = simulate(scene, n, scheme=scheme, jitter=jitter, progress=progress)
+                r = simulate(scene, n, scheme=scheme, jitter=jitter, progress=progress, weights=weights)
                 rows.append({"scene": scene, "scheme": scheme, "particles": particles_label(jitter),
+                             "weights": r.weights,
                              "n": n, "l1": r.l1_error(),
                              "t": r.t, "steps": r.steps, "converged": r.converged,
                              "wall_time": r.wall_time, "result": r})
@@ -99,12 +103,13 @@ def _write_csv(path: Path, rows, keys) -> None:
 
 
 STEADY_COLUMNS = [("scene", "scene", "{}"), ("particles", "particles", "{}"),
-                  ("scheme", "scheme", "{}"), ("n", "N", "{}"),
+                  ("scheme", "scheme", "{}"), ("weights", "weights", "{}"), ("n", "N", "{}"),
                   ("l1", "L1 error h", "{:.3e}"), ("converged", "steady", "{}"),
                   ("t", "t [s]", "{:.1f}"), ("steps", "steps", "{}"),
                   ("wall_time", "wall [s]", "{:.2f}")]
 LAKE_COLUMNS = [("scene", "scene", "{}"), ("particles", "particles", "{}"),
-                ("scheme", "scheme", "{}"), ("max_dH", "max|H-H0|", "{:.2e}"),
+                ("scheme", "scheme", "{}"), ("weights", "weights", "{}"),
+                ("max_dH", "max|H-H0|", "{:.2e}"),
                 ("max_q", "max|q|", "{:.2e}"), ("dry_kept", "dry kept", "{}"),
                 ("steps", "steps", "{}"), ("wall_time", "wall [s]", "{:.2f}")]
 COST_COLUMNS = [("scheme", "scheme", "{}"), ("n", "N", "{}"), ("l1", "L1 error h", "{:.3e}"),
@@ -116,9 +121,11 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
 
     1. the three steady bump cases (sub-, transcritical, shock) from the lake at rest, with
        schemes wb, poster and fv, against their exact solutions, and bump-subcritical on
-       40 %-jittered particles (wb, fv), where the kernel-gradient schemes lose consistency;
+       40 %-jittered particles: wb with kernel-gradient weights (which lose consistency there),
+       wb with finite-volume-particle weights (the default there) and fv;
     2. lakes at rest (immersed, emerged) on uniform and 40 %-jittered particles, all schemes,
-       run for 20 s;
+       run for 20 s, with the default weights and, jittered, with kernel gradients (the
+       poster's own setting);
     3. what accuracy costs in time: bump-subcritical at N = n/4 .. 2n, schemes wb and fv;
     4. an animation of the shock case spinning up from rest.
     """
@@ -131,16 +138,20 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
 
     steady = accuracy_study(STEADY_SCENES, ("wb", "poster", "fv"), (n,), progress=progress)
     # the loss of consistency on disordered particles (S_i != 0), shown, not hidden
+    steady += accuracy_study(("bump-subcritical",), ("wb",), (n,), jitter=0.4, progress=progress,
+                             weights="sph")
     steady += accuracy_study(("bump-subcritical",), ("wb", "fv"), (n,), jitter=0.4, progress=progress)
     for row in steady:
         if row["scheme"] == "wb":
-            suffix = "" if row["particles"] == "uniform" else "-jittered"
+            suffix = "" if row["particles"] == "uniform" else f"-jittered-{row['weights']}"
             plotting.plot_profile(row["result"], out / f"{row['scene']}{suffix}.png")
 
     lakes = lake_study(n, progress=progress)
+    lakes += lake_study(n, jitters=(0.4,), progress=progress, weights="sph")
     for row in lakes:
         if row["scheme"] in ("wb", "naive") and row["particles"] != "uniform":
-            plotting.plot_profile(row["result"], out / f"{row['scene']}-jittered-{row['scheme']}.png")
+            plotting.plot_profile(row["result"],
+                                  out / f"{row['scene']}-jittered-{row['scheme']}-{row['weights']}.png")
     plotting.plot_lake_errors(lakes, out / "lake-at-rest-errors.png")
 
     sizes = sorted({max(20, n // 4), max(20, n // 2), n, 2 * n})

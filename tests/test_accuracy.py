@@ -77,9 +77,11 @@ def test_exact_dam_breaks_conserve_mass():
 def test_kernel_gradient_schemes_are_inconsistent_on_jittered_particles():
     """Documented defect (poster: "loss of consistency"; DESIGN section 4): on disordered
     particles ``S_i = sum_j w_j Psi_ij`` is O(J/dx), so the pair sum of a constant flux is not
-    zero. It acts like a spurious resistance: the steady bump-subcritical state of wb is far
-    from the exact one and gets worse under refinement, while fv (Voronoi cells) converges."""
-    wb = [jaxsph.simulate("bump-subcritical", n, jitter=0.4, seed=1).l1_error() for n in (100, 200)]
+    zero. It acts like a spurious resistance: the steady bump-subcritical state of wb with
+    kernel-gradient weights is far from the exact one and gets worse under refinement, while fv
+    (Voronoi cells) converges (and so does wb with fvpm weights, tests/test_weights.py)."""
+    wb = [jaxsph.simulate("bump-subcritical", n, jitter=0.4, seed=1, weights="sph").l1_error()
+          for n in (100, 200)]
     fv = [jaxsph.simulate("bump-subcritical", n, scheme="fv", jitter=0.4, seed=1).l1_error()
           for n in (100, 200)]
     assert wb[0] > 0.1 and wb[1] > wb[0], wb

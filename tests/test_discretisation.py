@@ -11,7 +11,8 @@ from jaxsph import neighbours
 from jaxsph.boundaries import Periodic, Wall
 from jaxsph.fluxes import hll, rusanov, wave_speeds
 from jaxsph.kernels import KERNELS
-from jaxsph.operators import first_moment, sph_operator, zeroth_moment
+from jaxsph.operators import first_moment, zeroth_moment
+from jaxsph.weights import KernelGradients
 from jaxsph.particles import from_positions, jittered, lattice
 
 
@@ -36,9 +37,9 @@ def test_kernel_normalised_and_derivative_consistent(name):
 def test_first_moment_on_lattice_matches_design_and_correction_removes_it(ratio, m1):
     parts = lattice(100, (0.0, 1.0))
     nb = neighbours.build(parts, Wall(), Wall(), radius=2 * ratio * 0.01)
-    raw = sph_operator(nb, KERNELS["wendland-c2"], ratio * 0.01, "none")
+    raw = KernelGradients("none").operator(nb, KERNELS["wendland-c2"], ratio * 0.01, jnp.float64)
     np.testing.assert_allclose(np.asarray(first_moment(raw, nb, jnp.float64)), m1, atol=5e-6)
-    corrected = sph_operator(nb, KERNELS["wendland-c2"], ratio * 0.01, "m1")
+    corrected = KernelGradients("m1").operator(nb, KERNELS["wendland-c2"], ratio * 0.01, jnp.float64)
     np.testing.assert_allclose(np.asarray(first_moment(corrected, nb, jnp.float64)), 1.0, atol=8 * EPS)
     # S_i = sum_j w_j Psi_ij is exactly zero on the lattice, ghosts included
     np.testing.assert_array_equal(np.asarray(zeroth_moment(corrected)), 0.0)
@@ -47,7 +48,7 @@ def test_first_moment_on_lattice_matches_design_and_correction_removes_it(ratio,
 def test_zeroth_moment_nonzero_on_jittered_particles():
     parts = jittered(100, (0.0, 1.0), 0.4, seed=0)
     nb = neighbours.build(parts, Wall(), Wall(), radius=0.026)
-    op = sph_operator(nb, KERNELS["wendland-c2"], 0.013, "m1")
+    op = KernelGradients("m1").operator(nb, KERNELS["wendland-c2"], 0.013, jnp.float64)
     assert np.max(np.abs(np.asarray(zeroth_moment(op)))) > 1.0
 
 

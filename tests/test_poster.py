@@ -26,7 +26,7 @@ def test_poster_balances_immersed_lake_on_lattice():
 
 
 def test_poster_flat_region_residual_is_minus_g_H2_S_on_jittered_particles():
-    p = jaxsph.setup("lake-immersed", 100, scheme="poster", jitter=0.4, seed=1)
+    p = jaxsph.setup("lake-immersed", 100, scheme="poster", jitter=0.4, seed=1, weights="sph")
     frozen = p.model.freeze(p.params)
     k = p.model.tendency(p.state0, frozen)
     S = np.asarray(zeroth_moment(frozen.operator))
@@ -45,7 +45,7 @@ def test_poster_flat_region_residual_is_minus_g_H2_S_on_jittered_particles():
 
 
 def test_poster_is_not_balanced_on_jittered_particles():
-    p = jaxsph.setup("lake-immersed", 100, scheme="poster", jitter=0.4, seed=1)
+    p = jaxsph.setup("lake-immersed", 100, scheme="poster", jitter=0.4, seed=1, weights="sph")
     h, q, _ = run_steps(p, 2000)
     assert np.max(np.abs(q)) > 1e-3
 

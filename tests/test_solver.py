@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph.scenes import exact_rest_depth
 from jaxsph.solver import integrate
 
 
@@ -59,22 +58,6 @@ def test_float32_runs():
     r = jaxsph.simulate("dam-stoker", 100, dtype="float32")
     r64 = jaxsph.simulate("dam-stoker", 100)
     assert abs(r.l1_error() - r64.l1_error()) < 1e-7
-
-
-def test_datum_shift_changes_moving_solutions_but_not_rest():
-    """The X = h/H formulation is not invariant under Z -> Z + c (DESIGN section 1)."""
-    p = jaxsph.setup("bump-subcritical", 60)
-    shifted = p.params._replace(topography=p.params.topography + 1.0)
-    a = p.rollout(300, params=p.params, dt=0.01)
-    b = p.rollout(300, params=shifted, dt=0.01)
-    assert np.max(np.abs(np.asarray(a.state.h - b.state.h))) > 1e-6
-    lake = jaxsph.setup("lake-immersed", 60, jitter=0.4)
-    z_raised = np.asarray(lake.params.topography) + 1.0
-    h_raised = exact_rest_depth(z_raised, lake.scene.notes["level"] + 1.0)
-    out = lake.rollout(500, state=jaxsph.State(jnp.asarray(h_raised), lake.state0.q),
-                       params=lake.params._replace(topography=jnp.asarray(z_raised)))
-    np.testing.assert_array_equal(np.asarray(out.state.q), 0.0)
-    np.testing.assert_array_equal(np.asarray(out.state.h), h_raised)
 
 
 @pytest.mark.parametrize("kwargs, message", [
