@@ -1,8 +1,8 @@
 """Moving shorelines on Thacker's bowl with the default scheme (issue 6).
 
 Measured (lattice, Euler, CFL 0.9, N = 400; benchmarks/shorelines.py prints the full table):
-L1 after two periods 5.2e-3; 1208 steps per period (hydrostatic 1161); the largest depth more
-than two spacings outside the exact wet interval after one period 5e-7 m (before the shoreline
+L1 after two periods 5.05e-3; 1176 steps per period (hydrostatic 1167); the largest depth more
+than two spacings outside the exact wet interval after one period 3.3e-7 m (before the shoreline
 rule: films of up to 1e-5 m over the whole slope, 5545 steps per period).
 """
 
