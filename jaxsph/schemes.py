@@ -173,12 +173,13 @@ def _rate(op, speeds):
 
 def _local_frame(L: Fields, R: Fields):
     """Pair-local datum ``Z_ref = min(Z_L, Z_R)``: ``H' = H - Z_ref`` (from ``H``, so equal free
-    surfaces stay bitwise equal) and ``X' = h / H'`` (0 where ``H' = 0``, at most 1)."""
+    surfaces stay bitwise equal) and ``X' = h / H'`` (0 where ``H' = 0``; ``1 +- eps`` for the
+    lower particle, left unclipped so that its gradient is not cut)."""
     z_ref = jnp.minimum(L.Z, R.Z)
     frames = []
     for F in (L, R):
         big_h = F.H - z_ref
-        x = jnp.minimum(_safe_divide(F.h, big_h, big_h > 0), 1.0)
+        x = _safe_divide(F.h, big_h, big_h > 0)
         frames.append(F._replace(H=big_h, X=x))
     return frames
 
@@ -207,23 +208,38 @@ def _hydrostatic_pair(L: Fields, R: Fields, g, flux):
     return _pair_terms((h_l, q_l), (h_r, q_r), q_l * L.u, q_r * R.u, h_l, h_r, s_l, s_r, g, flux)
 
 
+def _wet_pair(L: Fields, R: Fields, g, flux):
+    """``wb``'s pair terms in the pair's own frame: mass flux ``X' F^H``, momentum terms
+    ``X' (F^Hu - P(H'_i))`` seen from L and from R, and the pair's speed."""
+    Lp, Rp = _local_frame(L, R)
+    # flat flux on (H', H' u), speeds from the physical depth
+    s_l, s_r = wave_speeds(L.u, L.c, R.u, R.c)
+    hu_l, hu_r = Lp.H * L.u, Rp.H * R.u
+    f_h, t_l, t_r, speed = _pair_terms((Lp.H, hu_l), (Rp.H, hu_r), hu_l * L.u, hu_r * R.u,
+                                       Lp.H, Rp.H, s_l, s_r, g, flux)
+    x = upwind(f_h, Lp.X, Rp.X)
+    return x * f_h, x * t_l, x * t_r, speed
+
+
+def _calm(F: Fields, mask, g) -> Fields:
+    """``F`` with a deep still state (h = H = 1, u = 0) where ``mask``: the ``wb`` branch of a
+    shoreline pair is evaluated there, so its gradient stays finite (it is not used)."""
+    one, zero = jnp.ones_like(F.h), jnp.zeros_like(F.h)
+    calm = Fields(h=one, q=zero, Z=zero, H=one, u=zero, c=jnp.sqrt(g) * one, X=one)
+    return Fields(*(jnp.where(mask, c, v) for c, v in zip(calm, F)))
+
+
 def wb(f: Fields, op: PairOperator, g, flux) -> Tendency:
     mass, mom_l, mom_r, lam = [], [], [], []
     for L, R in _rows(f, op.offsets, op.n):
-        Lp, Rp = _local_frame(L, R)
-        # flat flux on (H', H' u), speeds from the physical depth
-        s_l, s_r = wave_speeds(L.u, L.c, R.u, R.c)
-        hu_l, hu_r = Lp.H * L.u, Rp.H * R.u
-        f_h, t_l, t_r, speed = _pair_terms((Lp.H, hu_l), (Rp.H, hu_r), hu_l * L.u, hu_r * R.u,
-                                           Lp.H, Rp.H, s_l, s_r, g, flux)
-        x = upwind(f_h, Lp.X, Rp.X)
         # shoreline pair: one side at most a film
         shore = jnp.minimum(L.h, R.h) <= FILM_DEPTH
+        w_h, w_ml, w_mr, w_speed = _wet_pair(_calm(L, shore, g), _calm(R, shore, g), g, flux)
         s_h, s_ml, s_mr, s_speed = _hydrostatic_pair(L, R, g, flux)
-        mass.append(jnp.where(shore, s_h, x * f_h))
-        mom_l.append(jnp.where(shore, s_ml, x * t_l))
-        mom_r.append(jnp.where(shore, s_mr, x * t_r))
-        lam.append(jnp.where(shore, s_speed, speed))
+        mass.append(jnp.where(shore, s_h, w_h))
+        mom_l.append(jnp.where(shore, s_ml, w_ml))
+        mom_r.append(jnp.where(shore, s_mr, w_mr))
+        lam.append(jnp.where(shore, s_speed, w_speed))
     return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
 
 

@@ -37,11 +37,21 @@ def test_run_steady_scene_with_options(tmp_path, capsys):
     assert np.load(out)["h"].shape == (60,)
 
 
+def test_run_with_fvpm_weights(tmp_path, capsys):
+    out = tmp_path / "fvpm.npz"
+    code = main(["run", "dam-stoker", "--particles", "60", "--jitter", "0.3", "--weights", "fvpm",
+                 "--t-final", "1", "--out", str(out), "--quiet"])
+    assert code == 0
+    assert "weights fvpm" in capsys.readouterr().out
+    data = np.load(out)
+    assert str(data["weights"]) == "fvpm" and abs(float(np.sum(data["w"])) - 10.0) < 1e-12
+
+
 def test_list(capsys):
     assert main(["list"]) == 0
     text = capsys.readouterr().out
     for word in ["lake-emerged", "bump-shock", "dam-ritter", "wb", "poster", "naive",
-                 "hydrostatic", "fv", "wendland-c2", "cubic-spline", "ssprk3"]:
+                 "hydrostatic", "fv", "fvpm", "wendland-c2", "cubic-spline", "ssprk3"]:
         assert word in text
 
 
@@ -49,6 +59,7 @@ def test_list(capsys):
     (["run", "nowhere"], "unknown scene"),
     (["run", "dam-stoker", "--scheme", "magic"], "unknown scheme"),
     (["run", "dam-stoker", "--kernel", "gauss"], "unknown kernel"),
+    (["run", "dam-stoker", "--weights", "magic"], "unknown weights"),
     (["run", "dam-stoker", "--integrator", "rk4"], "unknown integrator"),
     (["run", "dam-stoker", "--particles", "1"], "at least 2"),
     (["run", "dam-stoker", "--particles", "many"], "invalid int"),

@@ -42,8 +42,10 @@ def test_initial_lake_is_exactly_at_rest():
 
 @pytest.mark.parametrize("scene", LAKES)
 @pytest.mark.parametrize("jitter", [0.0, 0.4])
-def test_wb_lake_at_rest_is_exact(scene, jitter):
-    p = jaxsph.setup(scene, N, scheme="wb", jitter=jitter, seed=1)
+@pytest.mark.parametrize("weights", ["sph", "fvpm"])
+def test_wb_lake_at_rest_is_exact(scene, jitter, weights):
+    p = jaxsph.setup(scene, N, scheme="wb", jitter=jitter, seed=1, weights=weights)
+    assert p.model.weights.name == weights
     h, q, t = run_steps(p, STEPS)
     dH, dq, wet = lake_errors(p, h, q)
     assert dH <= 1e-13 and dq <= 1e-13

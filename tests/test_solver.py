@@ -92,7 +92,9 @@ def test_bad_states_and_params_are_refused():
     with pytest.raises(jaxsph.JaxsphError, match="NaN"):
         p.rollout(3, state=nan_q)
     with pytest.raises(jaxsph.JaxsphError, match="non-negative"):
-        p.rollout(3, params=p.params._replace(topography=p.params.topography - 1.0))
+        poster = jaxsph.setup("dam-stoker", 40, scheme="poster")
+        poster.rollout(3, params=poster.params._replace(topography=poster.params.topography - 1.0))
+    p.rollout(3, params=p.params._replace(topography=p.params.topography - 1.0))  # datum-free wb
     with pytest.raises(jaxsph.JaxsphError, match="one value per particle"):
         p.rollout(3, params=p.params._replace(topography=jnp.zeros(7)))
 

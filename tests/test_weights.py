@@ -18,6 +18,7 @@ from jaxsph.boundaries import Periodic, Wall
 from jaxsph.kernels import KERNELS
 from jaxsph.operators import abs_pair_sum, first_moment, zeroth_moment
 from jaxsph.particles import jittered, lattice
+from jaxsph.schemes import SCHEMES
 from jaxsph.weights import WEIGHTS, FiniteVolumeParticles, KernelGradients, Voronoi
 
 
@@ -194,3 +195,24 @@ def test_wb_converges_on_jittered_particles_with_fvpm(jittered_bump_errors):
 def test_wb_does_not_converge_on_jittered_particles_with_kernel_gradients(jittered_bump_errors):
     e = jittered_bump_errors
     assert e["sph", 200] > e["sph", 100] > 10 * e["fvpm", 100]
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+@pytest.mark.parametrize("weights", list(WEIGHTS))
+def test_every_scheme_runs_with_every_family(scheme, weights):
+    """A dry dam break on jittered particles: finite, non-negative, mass to round-off."""
+    p = jaxsph.setup("dam-ritter", 80, scheme=scheme, weights=weights, jitter=0.3, seed=1)
+    assert p.model.weights.name == weights
+    h, q, _ = run_steps(p, 100)
+    assert np.all(np.isfinite(h)) and np.all(np.isfinite(q)) and h.min() >= 0.0
+    m0 = float(np.sum(p.w * np.asarray(p.state0.h)))
+    assert abs(float(np.sum(p.w * h)) - m0) <= 1e-13 * m0
+
+
+@pytest.mark.parametrize("scheme", ["wb", "hydrostatic"])
+@pytest.mark.parametrize("weights", list(WEIGHTS))
+def test_balanced_schemes_stay_exact_with_every_family(scheme, weights):
+    p = jaxsph.setup("lake-emerged", 80, scheme=scheme, weights=weights, jitter=0.4, seed=2)
+    h, q, _ = run_steps(p, 1000)
+    np.testing.assert_array_equal(h, np.asarray(p.state0.h))
+    np.testing.assert_array_equal(q, 0.0)
