@@ -21,7 +21,7 @@ the result by round-off only. Equal ``H`` give equal ``H'`` bit for bit (lake at
 
 Shorelines: every pair with one side at most ``FILM_DEPTH`` deep uses the
 hydrostatic-reconstruction pair terms instead (``F^h``, ``F^q - P(h*_i)`` of
-:func:`_hydrostatic_pair`): water reaches a dry particle only once the free surface is above its
+:func:`_hydrostatic_inputs`): water reaches a dry particle only once the free surface is above its
 bed, so no films run ahead of an advancing front, and a dry bank no longer pushes a thinning film
 with a full ``g dZ^2/4``. The switch is per pair, so the mass flux stays single-valued
 (conservative), and both branches vanish at rest.
@@ -62,6 +62,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from ._errors import JaxsphError
@@ -184,62 +185,73 @@ def _local_frame(L: Fields, R: Fields):
     return frames
 
 
-def _pair_terms(phi_l, phi_r, a_l, a_r, p_l, p_r, s_l, s_r, g, flux):
-    """Mass flux and the momentum terms ``F^mom - P_L`` and ``F^mom - P_R`` of a pair, where the
-    momentum fluxes are ``a + P`` (advective part ``a``, pressure ``P = g p^2/2``).
+class PairInputs(NamedTuple):
+    """What a pair's two-point flux needs: conserved states ``phi = (p, p u)``, the advective
+    momentum flux ``a = p u^2`` and the pressure depth ``p`` (momentum flux ``a + g p^2/2``) on
+    both sides, and the wave speeds ``s_L <= 0 <= s_R``."""
 
-    HLL and Rusanov are linear in ``(f_L, f_R)``, so ``F(f) - P_i = F(f - P_i)``; evaluating the
-    flux on the shifted fluxes, with ``P_R - P_L = g/2 (p_R - p_L)(p_R + p_L)``, gives an exact
-    zero for equal states however the compiler contracts ``a * b - c`` into FMAs."""
-    dp = 0.5 * g * (p_r - p_l) * (p_r + p_l)
-    mass, mom_l = flux(phi_l, phi_r, (phi_l[1], a_l), (phi_r[1], a_r + dp), s_l, s_r)
-    _, mom_r = flux(phi_l, phi_r, (phi_l[1], a_l - dp), (phi_r[1], a_r), s_l, s_r)
-    return mass, mom_l, mom_r, max_speed(s_l, s_r)
+    phi_l: tuple
+    phi_r: tuple
+    a_l: jnp.ndarray
+    a_r: jnp.ndarray
+    p_l: jnp.ndarray
+    p_r: jnp.ndarray
+    s_l: jnp.ndarray
+    s_r: jnp.ndarray
 
 
-def _hydrostatic_pair(L: Fields, R: Fields, g, flux):
-    """Hydrostatic-reconstruction pair terms (mass flux, momentum terms seen from L and R, speed)
-    in the form ``F^q - P(h*_i)`` that matches ``wb``'s ``X (F^Hu - P(H_i))``."""
+def _pair_terms(pair: PairInputs, g, flux):
+    """Mass flux and the momentum terms ``F^mom - P_L`` and ``F^mom - P_R`` of a pair, and its speed.
+
+    HLL and Rusanov are linear in ``(f_L, f_R)`` with ``F(c, c) = c``, so
+    ``F(f) - P_L = F(f - P_L)`` and ``F(f) - P_R = F(f - P_L) - (P_R - P_L)``. With
+    ``P_R - P_L = g/2 (p_R - p_L)(p_R + p_L)``, equal states give exact zeros however the
+    compiler contracts ``a * b - c`` into fused multiply-adds."""
+    dp = 0.5 * g * (pair.p_r - pair.p_l) * (pair.p_r + pair.p_l)
+    mass, mom_l = flux(pair.phi_l, pair.phi_r, (pair.phi_l[1], pair.a_l),
+                       (pair.phi_r[1], pair.a_r + dp), pair.s_l, pair.s_r)
+    return mass, mom_l, mom_l - dp, max_speed(pair.s_l, pair.s_r)
+
+
+def _hydrostatic_inputs(L: Fields, R: Fields, g) -> PairInputs:
+    """Hydrostatic reconstruction at ``Z* = max(Z_L, Z_R)``: ``h* = max(0, H - Z*)``, velocity kept."""
     z_star = jnp.maximum(L.Z, R.Z)
     h_l = jnp.maximum(L.H - z_star, 0.0)
     h_r = jnp.maximum(R.H - z_star, 0.0)
     s_l, s_r = wave_speeds(L.u, _safe_sqrt(g * h_l), R.u, _safe_sqrt(g * h_r))
     q_l, q_r = h_l * L.u, h_r * R.u
-    return _pair_terms((h_l, q_l), (h_r, q_r), q_l * L.u, q_r * R.u, h_l, h_r, s_l, s_r, g, flux)
+    return PairInputs((h_l, q_l), (h_r, q_r), q_l * L.u, q_r * R.u, h_l, h_r, s_l, s_r)
 
 
-def _wet_pair(L: Fields, R: Fields, g, flux):
-    """``wb``'s pair terms in the pair's own frame: mass flux ``X' F^H``, momentum terms
-    ``X' (F^Hu - P(H'_i))`` seen from L and from R, and the pair's speed."""
-    Lp, Rp = _local_frame(L, R)
-    # flat flux on (H', H' u), speeds from the physical depth
-    s_l, s_r = wave_speeds(L.u, L.c, R.u, R.c)
-    hu_l, hu_r = Lp.H * L.u, Rp.H * R.u
-    f_h, t_l, t_r, speed = _pair_terms((Lp.H, hu_l), (Rp.H, hu_r), hu_l * L.u, hu_r * R.u,
-                                       Lp.H, Rp.H, s_l, s_r, g, flux)
-    x = upwind(f_h, Lp.X, Rp.X)
-    return x * f_h, x * t_l, x * t_r, speed
+def _flat_inputs(Lp: Fields, Rp: Fields) -> PairInputs:
+    """The flat system ``Phi = (H', H' u)`` in the pair's frame, speeds from the physical depth."""
+    s_l, s_r = wave_speeds(Lp.u, Lp.c, Rp.u, Rp.c)
+    hu_l, hu_r = Lp.H * Lp.u, Rp.H * Rp.u
+    return PairInputs((Lp.H, hu_l), (Rp.H, hu_r), hu_l * Lp.u, hu_r * Rp.u, Lp.H, Rp.H, s_l, s_r)
 
 
-def _calm(F: Fields, mask, g) -> Fields:
-    """``F`` with a deep still state (h = H = 1, u = 0) where ``mask``: the ``wb`` branch of a
-    shoreline pair is evaluated there, so its gradient stays finite (it is not used)."""
-    one, zero = jnp.ones_like(F.h), jnp.zeros_like(F.h)
-    calm = Fields(h=one, q=zero, Z=zero, H=one, u=zero, c=jnp.sqrt(g) * one, X=one)
-    return Fields(*(jnp.where(mask, c, v) for c, v in zip(calm, F)))
+def _calm(f: Fields, film) -> Fields:
+    """``f`` with films (``film``: ``h <= FILM_DEPTH``) replaced by a metre of still water: the
+    input of ``wb``'s wet branch, which shoreline pairs evaluate but do not use. Without it the
+    unused branch's derivatives (of order ``1/h``) overflow over a rollout and ``0 * inf`` turns
+    the gradient into NaN."""
+    return f._replace(h=jnp.where(film, 1.0, f.h), H=jnp.where(film, f.Z + 1.0, f.H))
 
 
 def wb(f: Fields, op: PairOperator, g, flux) -> Tendency:
+    calm = _calm(f, f.h <= FILM_DEPTH)
     mass, mom_l, mom_r, lam = [], [], [], []
-    for L, R in _rows(f, op.offsets, op.n):
-        # shoreline pair: one side at most a film
-        shore = jnp.minimum(L.h, R.h) <= FILM_DEPTH
-        w_h, w_ml, w_mr, w_speed = _wet_pair(_calm(L, shore, g), _calm(R, shore, g), g, flux)
-        s_h, s_ml, s_mr, s_speed = _hydrostatic_pair(L, R, g, flux)
-        mass.append(jnp.where(shore, s_h, w_h))
-        mom_l.append(jnp.where(shore, s_ml, w_ml))
-        mom_r.append(jnp.where(shore, s_mr, w_mr))
-        lam.append(jnp.where(shore, s_speed, w_speed))
+    for (L, R), (L_wet, R_wet) in zip(_rows(f, op.offsets, op.n), _rows(calm, op.offsets, op.n)):
+        shore = jnp.minimum(L.h, R.h) <= FILM_DEPTH  # one side at most a film
+        Lp, Rp = _local_frame(L_wet, R_wet)
+        wet, dry = _flat_inputs(Lp, Rp), _hydrostatic_inputs(L, R, g)
+        pair = jax.tree_util.tree_map(lambda d, w: jnp.where(shore, d, w), dry, wet)
+        f_h, t_l, t_r, speed = _pair_terms(pair, g, flux)
+        x = jnp.where(shore, 1.0, upwind(f_h, Lp.X, Rp.X))
+        mass.append(x * f_h)
+        mom_l.append(x * t_l)
+        mom_r.append(x * t_r)
+        lam.append(speed)
     return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
 
 
@@ -297,7 +309,7 @@ def naive(f: Fields, op: PairOperator, g, flux) -> Tendency:
 def hydrostatic(f: Fields, op: PairOperator, g, flux) -> Tendency:
     mass, mom_l, mom_r, lam = [], [], [], []
     for L, R in _rows(f, op.offsets, op.n):
-        f_h, t_l, t_r, speed = _hydrostatic_pair(L, R, g, flux)
+        f_h, t_l, t_r, speed = _pair_terms(_hydrostatic_inputs(L, R, g), g, flux)
         mass.append(f_h)
         mom_l.append(t_l - L.q * L.u)
         mom_r.append(t_r - R.q * R.u)

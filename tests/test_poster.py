@@ -4,7 +4,9 @@ On the uniform lattice ``S_i = sum_j w_j Psi_ij`` is exactly zero and ``Xbar_i``
 wherever X varies, so the scheme balances the immersed lake up to round-off. Wherever X is
 locally constant (a flat bottom) ``Xbar_i`` is 0/0; the guard sets ``Xbar_i = X_i`` and the
 momentum residual is then exactly ``-g H^2 X^2 S_i``, which is not zero on disordered
-particles. The tests below pin that behaviour down.
+particles with kernel-gradient weights; with the finite-volume-particle weights (``S_i = 0``
+on any particle set, the default off the lattice) it is zero again. The tests below pin that
+behaviour down.
 """
 
 import numpy as np
@@ -48,6 +50,17 @@ def test_poster_is_not_balanced_on_jittered_particles():
     p = jaxsph.setup("lake-immersed", 100, scheme="poster", jitter=0.4, seed=1, weights="sph")
     h, q, _ = run_steps(p, 2000)
     assert np.max(np.abs(q)) > 1e-3
+
+
+def test_poster_balances_immersed_lake_on_jittered_particles_with_fvpm_weights():
+    """Measured after 10 000 steps: max|H - H0| 1e-15, max|q| 3e-15 (kernel gradients: 0.2, 0.5)."""
+    p = jaxsph.setup("lake-immersed", 100, scheme="poster", jitter=0.4, seed=1)
+    assert p.model.weights.name == "fvpm"
+    h, q, _ = run_steps(p, 10_000)
+    level = p.scene.notes["level"]
+    H = h + np.asarray(p.params.topography)
+    assert np.max(np.abs(H - level)) <= 64 * EPS * level
+    assert np.max(np.abs(q)) <= 64 * EPS * level * np.sqrt(p.scene.g * level)
 
 
 def test_poster_on_lattice_flat_region_is_exactly_at_rest():
