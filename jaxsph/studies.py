@@ -46,7 +46,7 @@ def lake_study(n: int, schemes=tuple(SCHEMES), scenes=LAKE_SCENES, jitters=(0.0,
             for scheme in schemes:
                 r = simulate(scene, n, scheme=scheme, jitter=jitter, seed=seed, t_final=t_final,
                              progress=progress, weights=weights)
-                label = particles_label(jitter) if jitter == 0 else f"{particles_label(jitter)}, {r.weights}"
+                label = particles_label(jitter) + ("" if weights is None else f", {r.weights}")
                 rows.append({"scene": scene, "particles": label, "scheme": scheme, "weights": r.weights,
                              "n": n, "t": r.t, "steps": r.steps, **lake_errors(r),
                              "wall_time": r.wall_time, "result": r})
@@ -147,7 +147,9 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
             plotting.plot_profile(row["result"], out / f"{row['scene']}{suffix}.png")
 
     lakes = lake_study(n, progress=progress)
-    lakes += lake_study(n, jitters=(0.4,), progress=progress, weights="sph")
+    # the poster's own setting: kernel gradients on disordered particles
+    lakes += lake_study(n, schemes=tuple(s for s in SCHEMES if s != "fv"), jitters=(0.4,),
+                        progress=progress, weights="sph")
     for row in lakes:
         if row["scheme"] in ("wb", "naive") and row["particles"] != "uniform":
             plotting.plot_profile(row["result"],
