@@ -186,6 +186,7 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
     params = Params(topography=jnp.asarray(z, dtype), kernel_width=jnp.asarray(ratio * dx, dtype),
                     effects=initial_parameters(model.effects, particles.x, dtype))
     check_params(params, particles.n, model.scheme.datum_free)
+    model.check_width(params.kernel_width)
     return Problem(scene, model, state0, params, ratio)
 
 

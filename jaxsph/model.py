@@ -106,8 +106,14 @@ class Model:
         except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
             # traced (inside jit/grad): the same check runs on the host when the value exists
             jax.debug.callback(lambda s: check_capacity(self.neighbourhood, float(s)), reach)
+            check = getattr(self.weights, "check", None)
+            if check is not None:
+                jax.debug.callback(lambda l: check(self.neighbourhood, self.kernel, float(l)), width)
             return
         check_capacity(self.neighbourhood, value)
+        check = getattr(self.weights, "check", None)
+        if check is not None:
+            check(self.neighbourhood, self.kernel, float(width))
 
     def operator(self, width) -> PairOperator:
         """Pair weights and volumes of the model's weight family at kernel width ``width``."""
@@ -188,13 +194,28 @@ def default_weights(scheme: Scheme, particles: ParticleSet):
 
 
 def resolve_weights(weights, correction, scheme: Scheme, particles: ParticleSet):
-    """The weight family a model uses: ``weights`` (name or value), else the default one;
-    ``correction`` sets the first-moment correction of kernel-gradient weights."""
-    if weights is None and correction != "m1":
-        weights = "sph"  # a first-moment correction only exists for kernel gradients
-    family = default_weights(scheme, particles) if weights is None else get_weights(weights)
-    if isinstance(family, KernelGradients):
-        return KernelGradients(correction) if correction != family.correction else family
+    """The weight family a model uses: ``weights`` (a name or a family value), else the default
+    one. ``correction`` ("m1" or "none") sets the first-moment correction of kernel gradients
+    named ``"sph"`` or chosen by default; it cannot apply to another family, nor override a
+    ``KernelGradients`` value that says otherwise."""
+    if weights is None:
+        family = default_weights(scheme, particles)
+        if correction != "m1":
+            if not isinstance(scheme.weights, KernelGradients):
+                raise JaxsphError(f"correction={correction!r} applies to kernel-gradient weights "
+                                  f"(sph) only; scheme {scheme.name!r} uses {scheme.weights.name}")
+            family = KernelGradients(correction)  # a correction only exists for kernel gradients
+        return family
+    if isinstance(weights, str):
+        family = get_weights(weights)
+        if isinstance(family, KernelGradients):
+            return KernelGradients(correction)
+    else:
+        family = get_weights(weights)
+        if isinstance(family, KernelGradients):
+            if correction not in ("m1", family.correction):
+                raise JaxsphError(f"correction={correction!r} contradicts the weights value {family!r}")
+            return family
     if correction != "m1":
         raise JaxsphError(f"correction={correction!r} applies to kernel-gradient weights (sph) only, "
                           f"not to {family.name}")

@@ -137,11 +137,23 @@ class FiniteVolumeParticles:
     name = "fvpm"
 
     def __post_init__(self):
-        if int(self.nodes) != self.nodes or self.nodes < 2:
+        if not isinstance(self.nodes, (int, np.integer)) or isinstance(self.nodes, bool) or self.nodes < 2:
             raise JaxsphError(f"fvpm quadrature needs at least 2 nodes per piece, got {self.nodes!r}")
 
     def reach(self, kernel: Kernel, width):
         return 2.0 * kernel.support(width)
+
+    def check(self, nb: Neighbourhood, kernel: Kernel, width: float) -> None:
+        """Refuse a gap between neighbouring particles that no kernel covers: there
+        ``sum_k W_k = 0`` and the partition of unity does not exist."""
+        gaps = np.diff(np.asarray(nb.x, dtype=np.float64))
+        diameter = 2.0 * float(kernel.support(width))
+        if gaps.max() >= diameter:
+            i = int(np.argmax(gaps))
+            raise JaxsphError(
+                f"fvpm weights need every gap between particles to be shorter than the kernel's "
+                f"support diameter {diameter:.4g}; the gap after x = {nb.x[i]:.6g} is {gaps[i]:.4g}: "
+                "increase the kernel width (ratio) or choose weights='sph' or 'fv'")
 
     def integrals(self, nb: Neighbourhood, kernel: Kernel, width, dtype):
         """``(beta, volumes)``: ``beta[k-1, a] = beta_{a, a+k}`` and ``volumes[a] = int psi_a``

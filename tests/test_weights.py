@@ -152,6 +152,23 @@ def test_bad_weight_choices_are_refused(options, words):
         jaxsph.setup("dam-stoker", 50, **options)
 
 
+def test_weight_values_and_corrections_are_respected_or_refused():
+    assert jaxsph.setup("dam-stoker", 40, weights=KernelGradients("none")).model.weights == KernelGradients("none")
+    with pytest.raises(JaxsphError, match="contradicts"):
+        jaxsph.setup("dam-stoker", 40, weights=KernelGradients("m1"), correction="none")
+    with pytest.raises(JaxsphError, match="kernel-gradient"):
+        jaxsph.setup("dam-stoker", 40, scheme="fv", correction="none")
+    with pytest.raises(JaxsphError, match="nodes"):
+        FiniteVolumeParticles("a")
+
+
+def test_fvpm_refuses_a_gap_no_kernel_covers():
+    x = np.sort(np.random.default_rng(1).uniform(0, 10, 30))  # largest gap 1.75 > 2R = 0.87
+    with pytest.raises(JaxsphError, match="gap"):
+        jaxsph.setup("dam-stoker", particles=jaxsph.from_positions(x, (0.0, 10.0)))
+    jaxsph.setup("dam-stoker", particles=jaxsph.from_positions(x, (0.0, 10.0)), weights="sph")
+
+
 def test_fvpm_refuses_a_kernel_wider_than_its_neighbourhood():
     p = jaxsph.setup("dam-stoker", 50, weights="fvpm", jitter=0.2)
     with pytest.raises(JaxsphError, match="wider than the neighbourhood"):
