@@ -7,6 +7,7 @@
   ``h_c = (q^2/g)^(1/3)``:
 
   - subcritical: ``E`` from the outflow depth, subcritical root everywhere;
+  - supercritical: ``E`` from the inflow depth, supercritical root everywhere;
   - transcritical without shock: critical at the crest, ``E = 3/2 h_c + Z_max``, subcritical
     upstream and supercritical downstream of the crest;
   - transcritical with shock: as above up to the hydraulic jump at ``x_s``, subcritical with
@@ -75,6 +76,12 @@ def conjugate_depth(h1, q, g):
 def bump_subcritical(x, Z, q, h_out, g, z_out=0.0):
     energy = q * q / (2 * g * h_out**2) + h_out + z_out
     return bernoulli_depth(Z, q, energy, g, "sub"), np.full_like(np.asarray(Z, float), q)
+
+
+def bump_supercritical(x, Z, q, h_in, g, z_in=0.0):
+    """Supercritical everywhere: ``E`` from the inflow depth ``h_in``, supercritical root."""
+    energy = q * q / (2 * g * h_in**2) + h_in + z_in
+    return bernoulli_depth(Z, q, energy, g, "super"), np.full_like(np.asarray(Z, float), q)
 
 
 def bump_transcritical(x, Z, q, g, x_crest, z_crest):

@@ -149,6 +149,23 @@ def _bump_steady(name, description, q, h_out, solution):
                  "steady", 1000.0, solution, notes={"discharge": q, "outflow_depth": h_out})
 
 
+def _bump_supercritical(q, h_in):
+    """Supercritical flow over the bump: depth and discharge imposed at the inflow, free
+    outflow; starts from the uniform inflow state, and the exact steady state is supercritical
+    everywhere (Bernoulli head from the inflow)."""
+    def initial(x, Z, dtype=np.float64):
+        shape = np.shape(np.asarray(Z))
+        return np.full(shape, h_in, dtype=dtype), np.full(shape, q, dtype=dtype)
+
+    def solution(x, Z, t):
+        return exact.bump_supercritical(x, Z, q, h_in, G)
+
+    return Scene("bump-supercritical", f"steady supercritical flow over the bump, q = {q}, "
+                 f"h_in = {h_in}", (0.0, 25.0), bump, initial, Inflow(q, depth=h_in),
+                 Transmissive(), "steady", 1000.0, solution,
+                 notes={"discharge": q, "inflow_depth": h_in})
+
+
 def _dam(name, description, h_left, h_right, effects=()):
     """Dam break at ``x = 5`` on ``[0, 10]``; the exact solution holds only without friction."""
     x_dam = 5.0
@@ -315,6 +332,7 @@ SCENES = {
         _bump_steady(
             "bump-subcritical", "steady subcritical flow over the bump, q = 4.42, h_out = 2",
             4.42, 2.0, lambda x, Z, t: exact.bump_subcritical(x, Z, 4.42, 2.0, G)),
+        _bump_supercritical(25.0567, 2.0),
         _bump_steady(
             "bump-transcritical",
             "steady transcritical flow over the bump, q = 1.53, h_out = 0.66 while subcritical",

@@ -74,6 +74,13 @@ from .weights import KernelGradients, Voronoi
 DRY_DEPTH = 1e-10
 #: ``wb``: depth at or below which a particle counts as a shoreline film (metres)
 FILM_DEPTH = 1e-6
+#: ``hydrodynamic``: hydrostatic reconstruction where ``|Fr^2 - 1| <= CRITICAL_BAND``, fully
+#: hydrodynamic beyond twice that (:func:`critical_ramp`)
+CRITICAL_BAND = 0.2
+#: ``hydrodynamic``: Newton iterations of the steady-state reconstruction
+NEWTON_STEPS = 8
+#: ``hydrodynamic``: a pair whose last Newton update exceeds this times ``sqrt(eps) h`` falls back
+NEWTON_TOLERANCE = 1e-2
 #: relative size of the poster's ``Xbar`` denominator below which it counts as zero
 POSTER_GUARD = 1e-12
 
@@ -117,11 +124,13 @@ def fields(h, q, Z, g) -> Fields:
     )
 
 
-def _rows(f: Fields, offsets: int, n: int):
-    """Left and right fields of the pairs ``(a, a + k)`` for each row ``k``."""
+def _rows(f, offsets: int, n: int):
+    """Left and right values of the pairs ``(a, a + k)`` for each row ``k`` (``f``: any
+    NamedTuple of per-particle arrays over the extended set, e.g. :class:`Fields`)."""
     m = n + offsets
-    left = Fields(*(v[:m] for v in f))
-    return [(left, Fields(*(v[k : k + m] for v in f))) for k in range(1, offsets + 1)]
+    kind = type(f)
+    left = kind(*(v[:m] for v in f))
+    return [(left, kind(*(v[k : k + m] for v in f))) for k in range(1, offsets + 1)]
 
 
 def _pressure(H, g):
@@ -317,6 +326,129 @@ def hydrostatic(f: Fields, op: PairOperator, g, flux) -> Tendency:
     return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
 
 
+class SteadyCandidate(NamedTuple):
+    """Per particle: how far it may take part in a hydrodynamic pair (``share``, see
+    :func:`critical_ramp`; 0 where dry, at rest or near ``Fr = 1``), is it subcritical
+    (``sub``), and the depth and squared discharge its steady-state reconstruction starts from
+    (a calm ``h = 1``, ``q^2 = g/4`` where ``share = 0``, so that the unused branch stays finite,
+    with finite derivatives)."""
+
+    share: jnp.ndarray
+    sub: jnp.ndarray
+    h: jnp.ndarray
+    q2: jnp.ndarray
+
+
+def critical_ramp(froude2):
+    """``0`` for ``|Fr^2 - 1| <= CRITICAL_BAND``, ``1`` beyond twice that, smoothstep between:
+    ``t^2 (3 - 2 t)`` with ``t = (|Fr^2 - 1| - band) / band``, continuous with its derivative."""
+    t = jnp.clip((jnp.abs(froude2 - 1.0) - CRITICAL_BAND) / CRITICAL_BAND, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def steady_candidates(f: Fields, g) -> SteadyCandidate:
+    """Which particles may use the hydrodynamic reconstruction (see :class:`SteadyCandidate`)."""
+    wet_moving = (f.h > FILM_DEPTH) & (f.q != 0)
+    h = jnp.where(wet_moving, f.h, 1.0)
+    froude2 = jnp.where(wet_moving, f.q * f.q, 0.25 * g) / (g * h**3)
+    share = jnp.where(wet_moving, critical_ramp(froude2), 0.0)
+    used = share > 0
+    return SteadyCandidate(share, froude2 < 1.0, jnp.where(used, h, 1.0),
+                           jnp.where(used, f.q * f.q, 0.25 * g))
+
+
+def _bernoulli_residual(d, h, q2, dz, g):
+    """``r(d) = q^2/2 (1/(h + d)^2 - 1/h^2) + g (d + dz)``, factored so that ``r(0) = g dz``
+    exactly: ``d (g - q^2 (2 h + d) / (2 h^2 (h + d)^2)) + g dz``."""
+    return d * (g - q2 * (2.0 * h + d) / (2.0 * h * h * (h + d) ** 2)) + g * dz
+
+
+def _bernoulli_slope(d, h, q2, g):
+    """``r'(d) = g - q^2 / (h + d)^3`` (zero at the critical depth)."""
+    return g - q2 / (h + d) ** 3
+
+
+def has_steady_root(h, q2, dz, g):
+    """Whether the bed can rise by ``dz >= 0`` along the steady state through ``(h, q)``: the
+    convex ``r`` has a root iff ``r(h_c - h) <= 0`` at the critical depth ``h_c = (q^2/g)^(1/3)``
+    (DESIGN section 7). A test only: no derivative flows through it."""
+    h, q2, dz = (jax.lax.stop_gradient(v) for v in (h, q2, dz))
+    return _bernoulli_residual(jnp.cbrt(q2 / g) - h, h, q2, dz, g) <= 0.0
+
+
+def steady_depth_change(h, q2, dz, g, newton_steps=NEWTON_STEPS):
+    """Depth change ``d`` from bed ``Z`` to bed ``Z + dz`` on the steady state through ``(h, q)``
+    (constant ``q`` and Bernoulli head ``E = q^2/(2 h^2) + g (h + Z)``): the root of
+    :func:`_bernoulli_residual` on the branch of ``h``, and the size of the last Newton update.
+
+    Newton from ``d = 0`` converges monotonically where the root exists
+    (:func:`has_steady_root`), since ``r`` is convex in ``h + d``; ``dz = 0`` gives ``d = 0``
+    exactly. The ``newton_steps`` iterations carry no derivatives; one more step with frozen
+    slope does, which gives the implicit-function derivative ``dd/dtheta = -r_theta / r'`` at the
+    root (exact up to the residual), at the cost of a single differentiated step."""
+    fh, fq2, fdz = (jax.lax.stop_gradient(v) for v in (h, q2, dz))
+    d = jnp.zeros_like(fh)
+    update = jnp.zeros_like(fh)
+    for _ in range(newton_steps):
+        update = _bernoulli_residual(d, fh, fq2, fdz, g) / _bernoulli_slope(d, fh, fq2, g)
+        d = d - update
+    slope = jax.lax.stop_gradient(_bernoulli_slope(d, fh, fq2, g))
+    return d - _bernoulli_residual(d, h, q2, dz, g) / slope, jnp.abs(update)
+
+
+def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCandidate, g):
+    """Pair inputs, the kinetic terms subtracted from the momentum lines, a CFL factor, and the
+    pair's hydrodynamic share ``theta`` (see :func:`hydrodynamic`)."""
+    z_star = jnp.maximum(L.Z, R.Z)
+    dz_l, dz_r = z_star - L.Z, z_star - R.Z
+    possible = ((sl.share > 0) & (sr.share > 0) & (sl.sub == sr.sub)
+                & has_steady_root(sl.h, sl.q2, dz_l, g) & has_steady_root(sr.h, sr.q2, dz_r, g))
+    d_l, moved_l = steady_depth_change(sl.h, sl.q2, jnp.where(possible, dz_l, 0.0), g)
+    d_r, moved_r = steady_depth_change(sr.h, sr.q2, jnp.where(possible, dz_r, 0.0), g)
+    tol = NEWTON_TOLERANCE * jnp.sqrt(jnp.finfo(d_l.dtype).eps)
+    converged = (moved_l <= tol * sl.h) & (moved_r <= tol * sr.h)
+    h_l, h_r = sl.h + d_l, sr.h + d_r
+    theta = jnp.minimum(jnp.minimum(sl.share, sr.share),
+                        jnp.minimum(critical_ramp(sl.q2 / (g * h_l**3)), critical_ramp(sr.q2 / (g * h_r**3))))
+    theta = jnp.where(possible & converged, theta, 0.0)
+    u_l, u_r = L.q / h_l, R.q / h_r
+    s_l, s_r = wave_speeds(u_l, _safe_sqrt(g * h_l), u_r, _safe_sqrt(g * h_r))
+    a_l, a_r = L.q * u_l, R.q * u_r
+    hydro = PairInputs((h_l, L.q), (h_r, R.q), a_l, a_r, h_l, h_r, s_l, s_r)
+    static = _hydrostatic_inputs(L, R, g)
+    pair = jax.tree_util.tree_map(lambda a, b: theta * a + (1.0 - theta) * b, hydro, static)
+    kinetic_l = theta * a_l + (1.0 - theta) * L.q * L.u
+    kinetic_r = theta * a_r + (1.0 - theta) * R.q * R.u
+    growth = jnp.where(theta > 0, jnp.maximum(1.0, jnp.maximum(pair.p_l / sl.h, pair.p_r / sr.h)), 1.0)
+    return pair, kinetic_l, kinetic_r, growth, theta
+
+
+def hydrodynamic(f: Fields, op: PairOperator, g, flux) -> Tendency:
+    candidates = steady_candidates(f, g)
+    mass, mom_l, mom_r, lam = [], [], [], []
+    for (L, R), (sl, sr) in zip(_rows(f, op.offsets, op.n), _rows(candidates, op.offsets, op.n)):
+        pair, kinetic_l, kinetic_r, growth, _ = _hydrodynamic_pair(L, R, sl, sr, g)
+        f_h, t_l, t_r, speed = _pair_terms(pair, g, flux)
+        mass.append(f_h)
+        mom_l.append(t_l - kinetic_l)
+        mom_r.append(t_r - kinetic_r)
+        lam.append(speed * growth)
+    return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
+
+
+def hydrodynamic_pairs(f: Fields, op: PairOperator, g):
+    """Per interior particle, the mean hydrodynamic share ``theta`` of its pairs (weighted by
+    ``w_j |Psi_ij|``): 1 where the scheme is fully well balanced, 0 where every pair uses the
+    hydrostatic reconstruction. A diagnostic for plots (where does the rule switch?)."""
+    candidates = steady_candidates(f, g)
+    used, ones = [], []
+    for (L, R), (sl, sr) in zip(_rows(f, op.offsets, op.n), _rows(candidates, op.offsets, op.n)):
+        theta = _hydrodynamic_pair(L, R, sl, sr, g)[-1]
+        used.append(theta)
+        ones.append(jnp.ones_like(theta))
+    return abs_pair_sum(op, used) / abs_pair_sum(op, ones)
+
+
 @dataclass(frozen=True)
 class Scheme:
     """A named space discretisation and the facts a study needs about it."""
@@ -338,6 +470,9 @@ SCHEMES = {
                     "physical HLL + pointwise source; not well balanced (error O(dx))"),
     "hydrostatic": Scheme("hydrostatic", hydrostatic, KernelGradients(),
                           "Audusse hydrostatic reconstruction per pair; well balanced, mass conservative"),
+    "hydrodynamic": Scheme("hydrodynamic", hydrodynamic, KernelGradients(),
+                           "fully well balanced: moving steady states (constant q and Bernoulli head) "
+                           "exact; hydrostatic near Fr = 1 and at fronts; mass conservative"),
     "fv": Scheme("fv", hydrostatic, Voronoi(),
                  "first-order finite volumes + hydrostatic reconstruction on the Voronoi cells"),
 }

@@ -16,16 +16,23 @@ import numpy as np
 import pytest
 
 import jaxsph
+from jaxsph.schemes import fields, hydrodynamic_pairs
 
 N, STEPS, DT = 100, 200, 0.01
 
 
-@pytest.fixture(scope="module")
-def problem():
-    p = jaxsph.setup("bump-subcritical", N, max_ratio=1.5)
+@pytest.fixture(scope="module", params=["wb", "hydrodynamic"])
+def problem(request):
+    """``hydrodynamic``: every pair of this start is fully hydrodynamic (``Fr^2 <= 0.34``), so the
+    derivatives run through the Newton reconstruction (implicit-function step)."""
+    p = jaxsph.setup("bump-subcritical", N, max_ratio=1.5, scheme=request.param)
     h_exact, q_exact = p.scene.exact(p.x, np.asarray(p.params.topography), 0.0)
     start = jaxsph.State(p.state0.h, jnp.full(N, p.scene.notes["discharge"]))
     w = jnp.asarray(p.w)
+    if request.param == "hydrodynamic":
+        frozen = p.model.freeze(p.params)
+        f = fields(*p.model.extend(start), frozen.topography, p.model.g)
+        assert np.all(np.asarray(hydrodynamic_pairs(f, frozen.operator, p.model.g)) == 1.0)
 
     def loss(params):
         out = p.rollout(STEPS, state=start, params=params, dt=DT)

@@ -1,0 +1,147 @@
+"""Scheme ``hydrodynamic`` (DESIGN section 7): moving steady states preserved to round-off.
+
+Tolerances, in units of the problem: depths are O(1) m and discharges O(1)-O(10) m^2/s, so the
+acceptance bound 1e-12 is about 5e3 eps of either; L1 errors (m^2) of 1e-10 allow the steady
+tolerance 1e-12 times the domain (25 m) and the relaxation constant. The larger cases (N = 200,
+400, jittered N = 200, the comparison tables) are in ``benchmarks/steady_states.py``.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph import exact
+from jaxsph.schemes import (CRITICAL_BAND, fields, has_steady_root, hydrodynamic_pairs,
+                            steady_depth_change)
+from conftest import EPS, run_steps
+
+G = 9.81
+
+
+def exact_state(problem):
+    x = problem.x
+    h, q = problem.scene.exact(x, problem.scene.topography(x), 0.0)
+    return h, q
+
+
+# --- the steady-state reconstruction on its own ------------------------------------------------
+
+@pytest.mark.parametrize("branch, q, h", [("sub", 4.42, 2.0), ("super", 25.0567, 2.0),
+                                          ("sub", 1.53, 0.9), ("super", 0.18, 0.05)])
+def test_steady_depth_change_follows_bernoulli(branch, q, h):
+    """``h + d`` at bed ``dz`` above matches the bisection root of Bernoulli's relation."""
+    dz = np.array([0.0, 1e-3, 0.02, 0.08])
+    energy = q * q / (2 * G * h * h) + h
+    reference = exact.bernoulli_depth(dz, q, energy, G, branch)
+    ok = np.asarray(has_steady_root(jnp.full(4, h), jnp.full(4, q * q), jnp.asarray(dz), G))
+    d, update = steady_depth_change(jnp.full(4, h), jnp.full(4, q * q), jnp.asarray(dz), G)
+    assert ok.all()
+    np.testing.assert_allclose(h + np.asarray(d), reference, rtol=0, atol=8 * EPS * h)
+    assert float(d[0]) == 0.0  # the higher particle of a pair keeps its depth bit for bit
+    assert np.all(np.asarray(update) <= 1e-9 * h)
+
+
+def test_steady_root_exists_only_above_the_critical_energy():
+    q, h = 1.53, 0.9
+    energy = q * q / (2 * G * h * h) + h
+    critical = exact.critical_depth(q, G)
+    dz_max = energy - 1.5 * critical  # E - Z* = 3/2 h_c
+    dz = jnp.asarray([0.99 * dz_max, 1.01 * dz_max])
+    assert np.asarray(has_steady_root(jnp.full(2, h), jnp.full(2, q * q), dz, G)).tolist() == [True, False]
+
+
+def test_steady_depth_change_derivative_is_the_implicit_one():
+    """``dd/d(dz) = -g / r'(d)`` at the root (implicit function theorem), and matches central
+    differences."""
+    h, q2, dz = 2.0, 4.42**2, 0.05
+    grad = float(jax.grad(lambda z: steady_depth_change(jnp.asarray(h), jnp.asarray(q2), z, G)[0])(dz))
+    d = float(steady_depth_change(jnp.asarray(h), jnp.asarray(q2), jnp.asarray(dz), G)[0])
+    assert grad == pytest.approx(-G / (G - q2 / (h + d) ** 3), rel=1e-12)
+    step = 1e-6
+    fd = (float(steady_depth_change(jnp.asarray(h), jnp.asarray(q2), jnp.asarray(dz + step), G)[0])
+          - float(steady_depth_change(jnp.asarray(h), jnp.asarray(q2), jnp.asarray(dz - step), G)[0])) / (2 * step)
+    assert grad == pytest.approx(fd, rel=1e-8)
+
+
+# --- moving steady states ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("scene", ["bump-subcritical", "bump-supercritical"])
+@pytest.mark.parametrize("jitter", [0.0, 0.3])
+def test_exact_steady_state_is_preserved(scene, jitter):
+    """Started from the exact solution at the particles, 10 000 steps stay within 1e-12
+    (lattice with kernel gradients; 30 % jitter with the default, zeroth-moment-consistent fvpm
+    weights); ``hydrostatic`` drifts to O(1e-2) (so the test can fail)."""
+    for scheme in ("hydrodynamic", "hydrostatic"):
+        p = jaxsph.setup(scene, 100, scheme=scheme, jitter=jitter, seed=2)
+        assert p.model.weights.name == ("sph" if jitter == 0 else "fvpm")
+        h, q = exact_state(p)
+        start = jaxsph.State(jnp.asarray(h), jnp.asarray(q))
+        final = jax.jit(lambda s, prm: p.rollout(10_000, s, prm))(start, p.params).state
+        dh = np.max(np.abs(np.asarray(final.h) - h))
+        dq = np.max(np.abs(np.asarray(final.q) - q))
+        if scheme == "hydrodynamic":
+            assert dh <= 1e-12 and dq <= 1e-12, (dh, dq)
+        else:
+            assert dh > 1e-4
+
+
+@pytest.mark.parametrize("n, jitter", [(50, 0.0), (100, 0.0), (100, 0.3)])
+def test_subcritical_steady_state_reached_from_the_lake_at_rest(n, jitter):
+    r = jaxsph.simulate("bump-subcritical", n, scheme="hydrodynamic", jitter=jitter, seed=1,
+                        steady_tol=1e-12)
+    assert r.residual <= 1e-12 and r.t < r.scene_spec.t_final
+    assert r.l1_error() <= 1e-10
+
+
+def test_supercritical_scene_is_supercritical_and_reached():
+    p = jaxsph.setup("bump-supercritical", 100, scheme="hydrodynamic")
+    h, q = exact_state(p)
+    assert np.all(q * q > G * h**3)  # Fr > 1 everywhere
+    energy = q * q / (2 * G * h * h) + h + np.asarray(p.params.topography)
+    np.testing.assert_allclose(energy, energy[0], rtol=0, atol=64 * EPS * energy[0])
+    r = jaxsph.run(p, steady_tol=1e-12)
+    assert r.residual <= 1e-12 and r.l1_error() <= 1e-10
+
+
+@pytest.mark.parametrize("scene", ["bump-transcritical", "bump-shock"])
+def test_transcritical_cases_converge_at_least_as_well_as_hydrostatic(scene):
+    hydro = jaxsph.simulate(scene, 100, scheme="hydrodynamic")
+    static = jaxsph.simulate(scene, 100, scheme="hydrostatic")
+    for r in (hydro, static):
+        assert r.residual <= r.scene_spec.steady_tol and r.t < r.scene_spec.t_final
+    assert hydro.l1_error() <= 1.2 * static.l1_error()
+
+
+def test_rule_switches_to_hydrostatic_only_near_the_critical_point():
+    """At the transcritical steady state the pairs around the crest (``|Fr^2 - 1| <=`` the band)
+    fall back to the hydrostatic reconstruction; far from it every pair is hydrodynamic."""
+    r = jaxsph.simulate("bump-transcritical", 100, scheme="hydrodynamic")
+    p = jaxsph.setup("bump-transcritical", 100, scheme="hydrodynamic")
+    frozen = p.model.freeze(p.params)
+    h_ext, q_ext = p.model.extend(jaxsph.State(jnp.asarray(r.h), jnp.asarray(r.q)))
+    share = np.asarray(hydrodynamic_pairs(fields(h_ext, q_ext, frozen.topography, G), frozen.operator, G))
+    froude2 = r.q**2 / (G * r.h**3)
+    assert np.all(share[np.abs(froude2 - 1) <= CRITICAL_BAND] < 1)
+    far = (np.abs(froude2 - 1) > 2 * CRITICAL_BAND) & (np.abs(r.x - 10) > 3)
+    assert far.sum() > 40 and np.all(share[far] == 1)
+
+
+@pytest.mark.parametrize("scene", ["dam-stoker", "dam-ritter"])
+def test_dam_breaks_as_accurate_as_hydrostatic(scene):
+    hydro = jaxsph.simulate(scene, 200, scheme="hydrodynamic")
+    static = jaxsph.simulate(scene, 200, scheme="hydrostatic")
+    assert hydro.l1_error() <= 1.2 * static.l1_error()
+    assert hydro.h.min() >= 0.0
+    m0 = float(np.sum(hydro.w * np.asarray(jaxsph.setup(scene, 200).state0.h)))
+    assert abs(float(np.sum(hydro.w * hydro.h)) - m0) <= 1e-12 * m0
+
+
+@pytest.mark.parametrize("scene", ["lake-immersed", "lake-emerged", "lake-step"])
+@pytest.mark.parametrize("jitter", [0.0, 0.4])
+def test_lake_at_rest_is_exact(scene, jitter):
+    p = jaxsph.setup(scene, 100, scheme="hydrodynamic", jitter=jitter, seed=1)
+    h, q, _ = run_steps(p, 10_000)
+    np.testing.assert_array_equal(h, np.asarray(p.state0.h))
+    np.testing.assert_array_equal(q, 0.0)
