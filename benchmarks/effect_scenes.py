@@ -6,7 +6,7 @@
 * Thacker's bowl: L1 error of ``h`` after one period for every scheme; the relative mass change
   and the minimum depth over five periods (every step tracked).
 
-    python benchmarks/effect_scenes.py [--particles 100 200 400] [--thacker 200 400 800]
+    python benchmarks/effect_scenes.py [--particles 100 200 400] [--thacker 200 400 800] [--schemes wb hydrostatic hydrodynamic]
 """
 
 from __future__ import annotations
@@ -66,11 +66,16 @@ def thacker_table(counts):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--particles", type=int, nargs="+", default=[100, 200, 400])
-    parser.add_argument("--thacker", type=int, nargs="+", default=[200, 400, 800])
+    parser.add_argument("--thacker", type=int, nargs="*", default=[200, 400, 800],
+                        help="Thacker sizes (none: skip Thacker)")
+    parser.add_argument("--schemes", nargs="+", default=["wb", "hydrostatic", "hydrodynamic"],
+                        help="schemes of the MacDonald tables")
     args = parser.parse_args()
-    macdonald_table(args.particles)
-    print()
-    thacker_table(args.thacker)
+    for scheme in args.schemes:
+        macdonald_table(args.particles, scheme)
+        print()
+    if args.thacker:
+        thacker_table(args.thacker)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from .kernels import DEFAULT_KERNEL, get_kernel
 from .model import Model, Params, State, get_dtype, make_model
 from .particles import ParticleSet, jittered, lattice
 from .scenes import Scene, call_user_code, get_scene
-from .schemes import DEFAULT_SCHEME, get_scheme
+from .schemes import DEFAULT_SCHEME, fields, get_scheme
 from .solver import Rollout, check_cfl, check_max_dt, integrate, rollout, warm_up
 from .weights import CORRECTIONS, get_weights
 
@@ -104,6 +104,21 @@ class Problem:
         state = self.state0 if state is None else state
         params = self.params if params is None else params
         return self.model.tendency(state, self.model.freeze(params), t)
+
+    def share(self, state: State | None = None, params: Params | None = None) -> np.ndarray:
+        """Per particle, the share of its pairs that use the scheme's own reconstruction rather
+        than the hydrostatic fallback (scheme ``hydrodynamic``: 1 where fully well balanced, 0
+        near ``Fr = 1``, at fronts and at rest; :func:`jaxsph.schemes.hydrodynamic_pairs`)."""
+        share = self.model.scheme.share
+        if share is None:
+            raise JaxsphError(f"scheme {self.model.scheme.name!r} has no reconstruction share "
+                              "(only hydrodynamic blends two reconstructions)")
+        state = self.state0 if state is None else state
+        params = self.params if params is None else params
+        frozen = self.model.freeze(params)
+        h, q = self.model.extend(state)
+        f = fields(h, q, frozen.topography, self.model.g)
+        return np.asarray(share(f, frozen.operator, self.model.g), dtype=np.float64)
 
     def rollout(self, n_steps: int, state: State | None = None, params: Params | None = None,
                 **options) -> Rollout:
@@ -216,6 +231,7 @@ class Result:
     history_h: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     history_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     scene_def: Scene | None = field(default=None, repr=False)
+    share: np.ndarray | None = None  # hydrodynamic share per particle at the end (Problem.share)
 
     @property
     def n(self) -> int:
@@ -307,6 +323,7 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
         residual=out.residual, converged=out.converged, wall_time=out.wall_time,
         compile_time=compile_time, times=out.times if save_every else np.zeros(0),
         history_h=hist_h, history_q=hist_q, scene_def=scene,
+        share=None if model.scheme.share is None else problem.share(out.state),
     )
 
 

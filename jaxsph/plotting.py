@@ -66,7 +66,9 @@ def plot_profile(result, path=None, title=None) -> Figure:
     """Free surface over the topography (top) and discharge (bottom) at the final time.
 
     Top: Z filled grey, H = h + Z with a marker per particle (hollow where dry, h == 0) and
-    the exact free surface dashed when the scene has one. Bottom: q, exact q dashed.
+    the exact free surface dashed when the scene has one. Bottom: q, exact q dashed, and for
+    scheme ``hydrodynamic`` the share of each particle's pairs that use the hydrodynamic
+    reconstruction (right axis; 0 = hydrostatic fallback).
     """
     fig, axes = _figure(2, 1, (8, 6), sharex=True, height_ratios=(3, 2))
     top, bottom = axes[:, 0]
@@ -92,7 +94,16 @@ def plot_profile(result, path=None, title=None) -> Figure:
         bottom.plot(x, ref[1], "--", color="k", linewidth=1.0, label=label)
     bottom.set_xlabel("x [m]")
     bottom.set_ylabel("q [m$^2$/s]")
-    bottom.legend(loc="best", fontsize="small")
+    bottom.legend(loc="upper left", fontsize="small")
+    share = getattr(result, "share", None)
+    if share is not None:  # scheme hydrodynamic: where its reconstruction is used
+        right = bottom.twinx()
+        right.fill_between(x, 0.0, share, step="mid", color="C2", alpha=0.2, linewidth=0)
+        right.step(x, share, where="mid", color="C2", linewidth=0.8,
+                   label="hydrodynamic share of pairs")
+        right.set_ylim(0.0, 1.05)
+        right.set_ylabel("hydrodynamic share", color="C2")
+        right.legend(loc="lower right", fontsize="small")
 
     for ax in (top, bottom):
         ax.grid(True, alpha=0.3)

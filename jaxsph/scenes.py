@@ -6,7 +6,8 @@ run it calls for:
 
 * ``rest``: a lake at rest; the exact solution is the initial state at all times; runs to a
   reference time (default 20 s).
-* ``steady``: starts from the lake at rest at the outflow level and runs to steady state
+* ``steady``: starts from its initial state (the bump cases: the lake at rest at the outflow
+  level; bump-supercritical: the uniform inflow state) and runs to steady state
   (residual below ``steady_tol``) within ``t_max``.
 * ``unsteady``: stops at its reference time ``t_final``.
 

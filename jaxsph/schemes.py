@@ -55,6 +55,27 @@ that a pair at rest gives an exact zero.
 
 ``fv``: the hydrostatic pair terms with nearest-neighbour finite-volume weights on the Voronoi
 cells, i.e. first-order finite volumes with hydrostatic reconstruction.
+
+``hydrodynamic`` (fully well balanced; DESIGN section 7, after Berthon & Michel-Dansac 2024):
+each particle of a pair is carried along its own steady state to ``Z* = max(Z_i, Z_j)``:
+``q*_k = q_k`` and ``h*_k`` the root of ``q_k^2/(2 h^2) + g (h + Z*) = E_k`` on the branch of
+``h_k`` (:func:`steady_depth_change`), then::
+
+    dh_i/dt = - sum_j 2 w_j F^h(U*_i, U*_j) Psi_ij
+    dq_i/dt = - sum_j 2 w_j (F^q(U*_i, U*_j) - q_i u*_i - g h*_i^2/2) Psi_ij
+
+On a smooth steady state (``q`` and ``E`` constant) the two reconstructed states of every pair
+coincide and every momentum pair term vanishes; the mass line leaves ``-2 q S_i``, zero on the
+lattice and with ``fvpm`` weights. Rule (where the reconstruction is not used): the pair's
+hydrodynamic share is ``theta = min`` of :func:`critical_ramp` over ``Fr^2`` of both particles and
+of both reconstructed states (0 within ``CRITICAL_BAND`` of ``Fr^2 = 1``, 1 beyond twice that),
+and ``theta = 0`` unless both particles are wet (``h > FILM_DEPTH``) and moving, lie on the same
+branch, a steady root exists on both sides and Newton has converged. The pair then uses the
+blend ``theta U* + (1 - theta) U^hydrostatic`` of the two reconstructions (flux inputs and
+kinetic terms); ``theta = 0`` is exactly the ``hydrostatic`` scheme (lake at rest bit for bit,
+fronts and dry beds as there), and the blend is continuous in the state, which avoids the limit
+cycles a hard switch caused at hydraulic jumps. Positivity: the reconstructed depth may exceed
+``h_k`` (supercritical branch), so a pair's CFL speed is scaled by ``max(1, h*_k / h_k)``.
 """
 
 from __future__ import annotations
@@ -363,17 +384,23 @@ def _bernoulli_residual(d, h, q2, dz, g):
     return d * (g - q2 * (2.0 * h + d) / (2.0 * h * h * (h + d) ** 2)) + g * dz
 
 
-def _bernoulli_slope(d, h, q2, g):
-    """``r'(d) = g - q^2 / (h + d)^3`` (zero at the critical depth)."""
-    return g - q2 / (h + d) ** 3
-
-
 def has_steady_root(h, q2, dz, g):
     """Whether the bed can rise by ``dz >= 0`` along the steady state through ``(h, q)``: the
-    convex ``r`` has a root iff ``r(h_c - h) <= 0`` at the critical depth ``h_c = (q^2/g)^(1/3)``
-    (DESIGN section 7). A test only: no derivative flows through it."""
+    convex ``r`` has a root iff the head left at ``Z + dz``, ``e = q^2/(2 g h^2) + h - dz``, is at
+    least the critical head ``3/2 h_c`` with ``h_c^3 = q^2/g`` (DESIGN section 7), tested as
+    ``g (2 e / 3)^3 >= q^2`` (no cube root). A test only: no derivative flows through it."""
     h, q2, dz = (jax.lax.stop_gradient(v) for v in (h, q2, dz))
-    return _bernoulli_residual(jnp.cbrt(q2 / g) - h, h, q2, dz, g) <= 0.0
+    head = q2 / (2.0 * g * h * h) + h - dz
+    third = 2.0 * head / 3.0
+    return (head > 0) & (g * third * third * third >= q2)
+
+
+def _newton_update(d, h, half_q2_over_h2, q2, dz, g):
+    """``r(d) / r'(d)`` with ``r' = g - q^2/(h + d)^3``, two divisions per call."""
+    inv = 1.0 / (h + d)
+    inv2 = inv * inv
+    residual = d * (g - half_q2_over_h2 * (2.0 * h + d) * inv2) + g * dz
+    return residual / (g - q2 * inv2 * inv)
 
 
 def steady_depth_change(h, q2, dz, g, newton_steps=NEWTON_STEPS):
@@ -387,29 +414,32 @@ def steady_depth_change(h, q2, dz, g, newton_steps=NEWTON_STEPS):
     slope does, which gives the implicit-function derivative ``dd/dtheta = -r_theta / r'`` at the
     root (exact up to the residual), at the cost of a single differentiated step."""
     fh, fq2, fdz = (jax.lax.stop_gradient(v) for v in (h, q2, dz))
+    half = 0.5 * fq2 / (fh * fh)
     d = jnp.zeros_like(fh)
     update = jnp.zeros_like(fh)
     for _ in range(newton_steps):
-        update = _bernoulli_residual(d, fh, fq2, fdz, g) / _bernoulli_slope(d, fh, fq2, g)
+        update = _newton_update(d, fh, half, fq2, fdz, g)
         d = d - update
-    slope = jax.lax.stop_gradient(_bernoulli_slope(d, fh, fq2, g))
+    slope = jax.lax.stop_gradient(g - fq2 / (fh + d) ** 3)
     return d - _bernoulli_residual(d, h, q2, dz, g) / slope, jnp.abs(update)
 
 
 def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCandidate, g):
     """Pair inputs, the kinetic terms subtracted from the momentum lines, a CFL factor, and the
-    pair's hydrodynamic share ``theta`` (see :func:`hydrodynamic`)."""
-    z_star = jnp.maximum(L.Z, R.Z)
-    dz_l, dz_r = z_star - L.Z, z_star - R.Z
-    possible = ((sl.share > 0) & (sr.share > 0) & (sl.sub == sr.sub)
-                & has_steady_root(sl.h, sl.q2, dz_l, g) & has_steady_root(sr.h, sr.q2, dz_r, g))
-    d_l, moved_l = steady_depth_change(sl.h, sl.q2, jnp.where(possible, dz_l, 0.0), g)
-    d_r, moved_r = steady_depth_change(sr.h, sr.q2, jnp.where(possible, dz_r, 0.0), g)
-    tol = NEWTON_TOLERANCE * jnp.sqrt(jnp.finfo(d_l.dtype).eps)
-    converged = (moved_l <= tol * sl.h) & (moved_r <= tol * sr.h)
-    h_l, h_r = sl.h + d_l, sr.h + d_r
-    theta = jnp.minimum(jnp.minimum(sl.share, sr.share),
-                        jnp.minimum(critical_ramp(sl.q2 / (g * h_l**3)), critical_ramp(sr.q2 / (g * h_r**3))))
+    pair's hydrodynamic share ``theta`` (see :func:`hydrodynamic`).
+
+    Only the lower particle of the pair moves along its steady state (the higher one already
+    sits at ``Z*``, where its depth change is exactly 0), so one root per pair is found."""
+    left_lower = L.Z < R.Z
+    low = jax.tree_util.tree_map(lambda a, b: jnp.where(left_lower, a, b), sl, sr)
+    dz = jnp.maximum(L.Z, R.Z) - jnp.minimum(L.Z, R.Z)
+    possible = (sl.share > 0) & (sr.share > 0) & (sl.sub == sr.sub) & has_steady_root(low.h, low.q2, dz, g)
+    d, moved = steady_depth_change(low.h, low.q2, jnp.where(possible, dz, 0.0), g)
+    converged = moved <= NEWTON_TOLERANCE * jnp.sqrt(jnp.finfo(d.dtype).eps) * low.h
+    h_l = sl.h + jnp.where(left_lower, d, 0.0)
+    h_r = sr.h + jnp.where(left_lower, 0.0, d)
+    h_low = low.h + d
+    theta = jnp.minimum(jnp.minimum(sl.share, sr.share), critical_ramp(low.q2 / (g * h_low**3)))
     theta = jnp.where(possible & converged, theta, 0.0)
     u_l, u_r = L.q / h_l, R.q / h_r
     s_l, s_r = wave_speeds(u_l, _safe_sqrt(g * h_l), u_r, _safe_sqrt(g * h_r))
@@ -419,7 +449,7 @@ def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCand
     pair = jax.tree_util.tree_map(lambda a, b: theta * a + (1.0 - theta) * b, hydro, static)
     kinetic_l = theta * a_l + (1.0 - theta) * L.q * L.u
     kinetic_r = theta * a_r + (1.0 - theta) * R.q * R.u
-    growth = jnp.where(theta > 0, jnp.maximum(1.0, jnp.maximum(pair.p_l / sl.h, pair.p_r / sr.h)), 1.0)
+    growth = jnp.where(theta > 0, jnp.maximum(1.0, h_low / low.h), 1.0)
     return pair, kinetic_l, kinetic_r, growth, theta
 
 
@@ -458,6 +488,7 @@ class Scheme:
     weights: object  # its default weight family (jaxsph.weights) on a lattice
     summary: str
     datum_free: bool = True  # uses differences of Z only: any datum, negative Z included
+    share: Callable | None = None  # (fields, operator, g) -> per-particle reconstruction share
 
 
 SCHEMES = {
@@ -472,7 +503,8 @@ SCHEMES = {
                           "Audusse hydrostatic reconstruction per pair; well balanced, mass conservative"),
     "hydrodynamic": Scheme("hydrodynamic", hydrodynamic, KernelGradients(),
                            "fully well balanced: moving steady states (constant q and Bernoulli head) "
-                           "exact; hydrostatic near Fr = 1 and at fronts; mass conservative"),
+                           "exact; hydrostatic near Fr = 1 and at fronts; mass conservative",
+                           share=hydrodynamic_pairs),
     "fv": Scheme("fv", hydrostatic, Voronoi(),
                  "first-order finite volumes + hydrostatic reconstruction on the Voronoi cells"),
 }

@@ -14,7 +14,7 @@ import numpy as np
 from .api import Result, simulate
 from .schemes import SCHEMES
 
-STEADY_SCENES = ("bump-subcritical", "bump-transcritical", "bump-shock")
+STEADY_SCENES = ("bump-subcritical", "bump-supercritical", "bump-transcritical", "bump-shock")
 LAKE_SCENES = ("lake-immersed", "lake-emerged")
 
 
@@ -119,8 +119,9 @@ COST_COLUMNS = [("scheme", "scheme", "{}"), ("n", "N", "{}"), ("l1", "L1 error h
 def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> dict:
     """Reproduce the poster's experiments and write figures, an animation and tables to ``out``.
 
-    1. the three steady bump cases (sub-, transcritical, shock) from the lake at rest, with
-       schemes wb, poster and fv, against their exact solutions, and bump-subcritical on
+    1. the four steady bump cases (sub-, super-, transcritical, shock) from their initial state,
+       with schemes wb, poster, hydrodynamic and fv, against their exact solutions (profiles of
+       wb and hydrodynamic, the latter with the share of hydrodynamic pairs), and bump-subcritical on
        40 %-jittered particles: wb with kernel-gradient weights (which lose consistency there),
        wb with finite-volume-particle weights (the default there) and fv;
     2. lakes at rest (immersed, emerged) on uniform and 40 %-jittered particles, all schemes,
@@ -136,7 +137,7 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
     start = time.perf_counter()
     echo(f"jaxsph demo: N = {n} particles, writing to {out}/")
 
-    steady = accuracy_study(STEADY_SCENES, ("wb", "poster", "fv"), (n,), progress=progress)
+    steady = accuracy_study(STEADY_SCENES, ("wb", "poster", "hydrodynamic", "fv"), (n,), progress=progress)
     # the loss of consistency on disordered particles (S_i != 0), shown, not hidden
     steady += accuracy_study(("bump-subcritical",), ("wb",), (n,), jitter=0.4, progress=progress,
                              weights="sph")
@@ -145,6 +146,8 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
         if row["scheme"] == "wb":
             suffix = "" if row["particles"] == "uniform" else f"-jittered-{row['weights']}"
             plotting.plot_profile(row["result"], out / f"{row['scene']}{suffix}.png")
+        if row["scheme"] == "hydrodynamic":
+            plotting.plot_profile(row["result"], out / f"{row['scene']}-hydrodynamic.png")
 
     lakes = lake_study(n, progress=progress)
     # the poster's own setting: kernel gradients on disordered particles

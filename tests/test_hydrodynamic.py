@@ -72,19 +72,50 @@ def test_steady_depth_change_derivative_is_the_implicit_one():
 def test_exact_steady_state_is_preserved(scene, jitter):
     """Started from the exact solution at the particles, 10 000 steps stay within 1e-12
     (lattice with kernel gradients; 30 % jitter with the default, zeroth-moment-consistent fvpm
-    weights); ``hydrostatic`` drifts to O(1e-2) (so the test can fail)."""
-    for scheme in ("hydrodynamic", "hydrostatic"):
+    weights); ``hydrostatic`` leaves it by more than 1e-4 within 500 steps (so the test can fail)."""
+    for scheme, steps in (("hydrodynamic", 10_000), ("hydrostatic", 500)):
         p = jaxsph.setup(scene, 100, scheme=scheme, jitter=jitter, seed=2)
         assert p.model.weights.name == ("sph" if jitter == 0 else "fvpm")
         h, q = exact_state(p)
         start = jaxsph.State(jnp.asarray(h), jnp.asarray(q))
-        final = jax.jit(lambda s, prm: p.rollout(10_000, s, prm))(start, p.params).state
+        final = jax.jit(lambda s, prm: p.rollout(steps, s, prm))(start, p.params).state
         dh = np.max(np.abs(np.asarray(final.h) - h))
         dq = np.max(np.abs(np.asarray(final.q) - q))
         if scheme == "hydrodynamic":
             assert dh <= 1e-12 and dq <= 1e-12, (dh, dq)
         else:
             assert dh > 1e-4
+
+
+@pytest.mark.parametrize("options", [dict(flux="rusanov"), dict(integrator="ssprk3"),
+                                     dict(kernel="cubic-spline"), dict(jitter=0.3, weights="fv")])
+def test_exact_steady_state_with_other_fluxes_integrators_kernels_weights(options):
+    options = dict(options)
+    integrator = options.pop("integrator", "euler")
+    p = jaxsph.setup("bump-subcritical", 100, scheme="hydrodynamic", seed=2, **options)
+    h, q = exact_state(p)
+    final = p.rollout(2000, state=jaxsph.State(jnp.asarray(h), jnp.asarray(q)), integrator=integrator).state
+    assert np.max(np.abs(np.asarray(final.h) - h)) <= 1e-12
+    assert np.max(np.abs(np.asarray(final.q) - q)) <= 1e-12
+
+
+def test_float32_keeps_the_steady_state_to_its_round_off():
+    p = jaxsph.setup("bump-subcritical", 100, scheme="hydrodynamic", dtype="float32")
+    h, q = exact_state(p)
+    start = jaxsph.State(jnp.asarray(h, jnp.float32), jnp.asarray(q, jnp.float32))
+    final = p.rollout(2000, state=start).state
+    eps32 = float(np.finfo(np.float32).eps)
+    assert np.max(np.abs(np.asarray(final.h, np.float64) - h)) <= 8 * eps32 * np.max(h)
+    assert np.max(np.abs(np.asarray(final.q, np.float64) - q)) <= 8 * eps32 * np.max(q)
+
+
+def test_kernel_gradients_on_jittered_particles_do_not_keep_it():
+    """The mass line leaves ``-2 q S_i``: with ``sph`` weights off the lattice (``S_i != 0``)
+    the moving steady state is lost, which is why the default there is ``fvpm``."""
+    p = jaxsph.setup("bump-subcritical", 100, scheme="hydrodynamic", jitter=0.3, seed=2, weights="sph")
+    h, q = exact_state(p)
+    final = p.rollout(500, state=jaxsph.State(jnp.asarray(h), jnp.asarray(q))).state
+    assert np.max(np.abs(np.asarray(final.h) - h)) > 1e-3
 
 
 @pytest.mark.parametrize("n, jitter", [(50, 0.0), (100, 0.0), (100, 0.3)])

@@ -226,7 +226,7 @@ def test_every_scheme_runs_with_every_family(scheme, weights):
     assert abs(float(np.sum(p.w * h)) - m0) <= 1e-13 * m0
 
 
-@pytest.mark.parametrize("scheme", ["wb", "hydrostatic"])
+@pytest.mark.parametrize("scheme", ["wb", "hydrostatic", "hydrodynamic"])
 @pytest.mark.parametrize("weights", list(WEIGHTS))
 def test_balanced_schemes_stay_exact_with_every_family(scheme, weights):
     p = jaxsph.setup("lake-emerged", 80, scheme=scheme, weights=weights, jitter=0.4, seed=2)
