@@ -403,6 +403,27 @@ def _newton_update(d, h, half_q2_over_h2, q2, dz, g):
     return residual / (g - q2 * inv2 * inv)
 
 
+def _newton_root(h, q2, dz, g, newton_steps):
+    """``newton_steps`` Newton iterations for the root of :func:`_bernoulli_residual` from
+    ``d = 0``, without derivatives; also the size of the last update."""
+    h, q2, dz = (jax.lax.stop_gradient(v) for v in (h, q2, dz))
+    half = 0.5 * q2 / (h * h)
+    d = jnp.zeros_like(h)
+    update = jnp.zeros_like(h)
+    for _ in range(newton_steps):
+        update = _newton_update(d, h, half, q2, dz, g)
+        d = d - update
+    return d, jnp.abs(update)
+
+
+def _implicit_step(d, h, q2, dz, g):
+    """One Newton step from the (undifferentiated) root ``d`` with frozen slope: the value moves by
+    round-off only, and the derivative is the implicit-function one, ``-r_theta / r'``."""
+    d = jax.lax.stop_gradient(d)
+    slope = jax.lax.stop_gradient(g - q2 / (h + d) ** 3)
+    return d - _bernoulli_residual(d, h, q2, dz, g) / slope
+
+
 def steady_depth_change(h, q2, dz, g, newton_steps=NEWTON_STEPS):
     """Depth change ``d`` from bed ``Z`` to bed ``Z + dz`` on the steady state through ``(h, q)``
     (constant ``q`` and Bernoulli head ``E = q^2/(2 h^2) + g (h + Z)``): the root of
@@ -411,17 +432,11 @@ def steady_depth_change(h, q2, dz, g, newton_steps=NEWTON_STEPS):
     Newton from ``d = 0`` converges monotonically where the root exists
     (:func:`has_steady_root`), since ``r`` is convex in ``h + d``; ``dz = 0`` gives ``d = 0``
     exactly. The ``newton_steps`` iterations carry no derivatives; one more step with frozen
-    slope does, which gives the implicit-function derivative ``dd/dtheta = -r_theta / r'`` at the
-    root (exact up to the residual), at the cost of a single differentiated step."""
-    fh, fq2, fdz = (jax.lax.stop_gradient(v) for v in (h, q2, dz))
-    half = 0.5 * fq2 / (fh * fh)
-    d = jnp.zeros_like(fh)
-    update = jnp.zeros_like(fh)
-    for _ in range(newton_steps):
-        update = _newton_update(d, fh, half, fq2, fdz, g)
-        d = d - update
-    slope = jax.lax.stop_gradient(g - fq2 / (fh + d) ** 3)
-    return d - _bernoulli_residual(d, h, q2, dz, g) / slope, jnp.abs(update)
+    slope does (:func:`_implicit_step`), which gives the implicit-function derivative
+    ``dd/dtheta = -r_theta / r'`` at the root (exact up to the residual), at the cost of a single
+    differentiated step."""
+    d, update = _newton_root(h, q2, dz, g, newton_steps)
+    return _implicit_step(d, h, q2, dz, g), update
 
 
 def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCandidate, g):
@@ -432,13 +447,19 @@ def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCand
     sits at ``Z*``, where its depth change is exactly 0), so one root per pair is found."""
     left_lower = L.Z < R.Z
     low = jax.tree_util.tree_map(lambda a, b: jnp.where(left_lower, a, b), sl, sr)
-    dz = jnp.maximum(L.Z, R.Z) - jnp.minimum(L.Z, R.Z)
+    z_star = jnp.maximum(L.Z, R.Z)
+    dz_l, dz_r = z_star - L.Z, z_star - R.Z
+    dz = jnp.where(left_lower, dz_l, dz_r)
     possible = (sl.share > 0) & (sr.share > 0) & (sl.sub == sr.sub) & has_steady_root(low.h, low.q2, dz, g)
-    d, moved = steady_depth_change(low.h, low.q2, jnp.where(possible, dz, 0.0), g)
+    dz_l, dz_r, dz = (jnp.where(possible, v, 0.0) for v in (dz_l, dz_r, dz))
+    d, moved = _newton_root(low.h, low.q2, dz, g, NEWTON_STEPS)
     converged = moved <= NEWTON_TOLERANCE * jnp.sqrt(jnp.finfo(d.dtype).eps) * low.h
-    h_l = sl.h + jnp.where(left_lower, d, 0.0)
-    h_r = sr.h + jnp.where(left_lower, 0.0, d)
-    h_low = low.h + d
+    # Both sides take the differentiated step, each with its own dz (0 in value for the higher
+    # one, whose depth change stays exactly 0): at equal beds the derivative is then the mean
+    # of the one-sided ones, as for max(Z_i, Z_j) in the hydrostatic reconstruction.
+    h_l = sl.h + _implicit_step(jnp.where(left_lower, d, 0.0), sl.h, sl.q2, dz_l, g)
+    h_r = sr.h + _implicit_step(jnp.where(left_lower, 0.0, d), sr.h, sr.q2, dz_r, g)
+    h_low = jnp.where(left_lower, h_l, h_r)
     theta = jnp.minimum(jnp.minimum(sl.share, sr.share), critical_ramp(low.q2 / (g * h_low**3)))
     theta = jnp.where(possible & converged, theta, 0.0)
     u_l, u_r = L.q / h_l, R.q / h_r
