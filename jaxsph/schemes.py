@@ -350,14 +350,17 @@ def hydrostatic(f: Fields, op: PairOperator, g, flux) -> Tendency:
 class SteadyCandidate(NamedTuple):
     """Per particle: how far it may take part in a hydrodynamic pair (``share``, see
     :func:`critical_ramp`; 0 where dry, at rest or near ``Fr = 1``), is it subcritical
-    (``sub``), and the depth and squared discharge its steady-state reconstruction starts from
-    (a calm ``h = 1``, ``q^2 = g/4`` where ``share = 0``, so that the unused branch stays finite,
-    with finite derivatives)."""
+    (``sub``), the depth and squared discharge its steady-state reconstruction starts from (a calm
+    ``h = 1``, ``q^2 = g/4`` where ``share = 0``, so that the unused branch stays finite, with
+    finite derivatives), its kinetic head ``q^2/(2 g h^2)`` and ``1 / r'(0) = 1/(g (1 - Fr^2))``
+    (computed once per particle rather than once per pair)."""
 
     share: jnp.ndarray
     sub: jnp.ndarray
     h: jnp.ndarray
     q2: jnp.ndarray
+    kinetic: jnp.ndarray
+    inv_slope: jnp.ndarray
 
 
 def critical_ramp(froude2):
@@ -374,8 +377,11 @@ def steady_candidates(f: Fields, g) -> SteadyCandidate:
     froude2 = jnp.where(wet_moving, f.q * f.q, 0.25 * g) / (g * h**3)
     share = jnp.where(wet_moving, critical_ramp(froude2), 0.0)
     used = share > 0
-    return SteadyCandidate(share, froude2 < 1.0, jnp.where(used, h, 1.0),
-                           jnp.where(used, f.q * f.q, 0.25 * g))
+    h = jnp.where(used, h, 1.0)
+    q2 = jnp.where(used, f.q * f.q, 0.25 * g)
+    froude2 = q2 / (g * h**3)
+    return SteadyCandidate(share, froude2 < 1.0, h, q2, froude2 * h / 2.0,
+                           jax.lax.stop_gradient(1.0 / (g * (1.0 - froude2))))
 
 
 def _bernoulli_residual(d, h, q2, dz, g):
@@ -384,44 +390,46 @@ def _bernoulli_residual(d, h, q2, dz, g):
     return d * (g - q2 * (2.0 * h + d) / (2.0 * h * h * (h + d) ** 2)) + g * dz
 
 
-def has_steady_root(h, q2, dz, g):
+def has_steady_root(h, q2, dz, g, kinetic=None):
     """Whether the bed can rise by ``dz >= 0`` along the steady state through ``(h, q)``: the
     convex ``r`` has a root iff the head left at ``Z + dz``, ``e = q^2/(2 g h^2) + h - dz``, is at
     least the critical head ``3/2 h_c`` with ``h_c^3 = q^2/g`` (DESIGN section 7), tested as
-    ``g (2 e / 3)^3 >= q^2`` (no cube root). A test only: no derivative flows through it."""
-    h, q2, dz = (jax.lax.stop_gradient(v) for v in (h, q2, dz))
-    head = q2 / (2.0 * g * h * h) + h - dz
+    ``g (2 e / 3)^3 >= q^2`` (no cube root; ``kinetic``: ``q^2/(2 g h^2)`` if known). A test
+    only: no derivative flows through it."""
+    kinetic = q2 / (2.0 * g * h * h) if kinetic is None else kinetic
+    kinetic, h, q2, dz = (jax.lax.stop_gradient(v) for v in (kinetic, h, q2, dz))
+    head = kinetic + h - dz
     third = 2.0 * head / 3.0
     return (head > 0) & (g * third * third * third >= q2)
 
 
-def _newton_update(d, h, half_q2_over_h2, q2, dz, g):
-    """``r(d) / r'(d)`` with ``r' = g - q^2/(h + d)^3``, two divisions per call."""
-    inv = 1.0 / (h + d)
-    inv2 = inv * inv
-    residual = d * (g - half_q2_over_h2 * (2.0 * h + d) * inv2) + g * dz
-    return residual / (g - q2 * inv2 * inv)
-
-
 def _newton_root(h, q2, dz, g, newton_steps):
     """``newton_steps`` Newton iterations for the root of :func:`_bernoulli_residual` from
-    ``d = 0``, without derivatives; also the size of the last update."""
+    ``d = 0``, without derivatives; also the size of the last update. With ``s = h + d`` each
+    update is ``r / r' = s (s^2 r) / (s^3 r')``, one division:
+    ``s^2 r = d (g s^2 - q^2 (2 h + d) / (2 h^2)) + g dz s^2`` and ``s^3 r' = g s^3 - q^2``."""
     h, q2, dz = (jax.lax.stop_gradient(v) for v in (h, q2, dz))
     half = 0.5 * q2 / (h * h)
     d = jnp.zeros_like(h)
     update = jnp.zeros_like(h)
     for _ in range(newton_steps):
-        update = _newton_update(d, h, half, q2, dz, g)
+        s = h + d
+        s2 = s * s
+        update = s * (d * (g * s2 - half * (2.0 * h + d)) + g * dz * s2) / (g * s2 * s - q2)
         d = d - update
     return d, jnp.abs(update)
 
 
-def _implicit_step(d, h, q2, dz, g):
+def _implicit_step(d, h, q2, dz, g, kinetic=None):
     """One Newton step from the (undifferentiated) root ``d`` with frozen slope: the value moves by
-    round-off only, and the derivative is the implicit-function one, ``-r_theta / r'``."""
+    round-off only, and the derivative is the implicit-function one, ``-r_theta / r'``
+    (``kinetic``: ``q^2/(2 g h^2)``, to save a division)."""
     d = jax.lax.stop_gradient(d)
-    slope = jax.lax.stop_gradient(g - q2 / (h + d) ** 3)
-    return d - _bernoulli_residual(d, h, q2, dz, g) / slope
+    kinetic = q2 / (2.0 * g * h * h) if kinetic is None else kinetic
+    s = h + d
+    slope = jax.lax.stop_gradient(g - q2 / (s * s * s))
+    residual = d * (g - g * kinetic * (2.0 * h + d) / (s * s)) + g * dz
+    return d - residual / slope
 
 
 def steady_depth_change(h, q2, dz, g, newton_steps=NEWTON_STEPS):
@@ -444,22 +452,26 @@ def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCand
     pair's hydrodynamic share ``theta`` (see :func:`hydrodynamic`).
 
     Only the lower particle of the pair moves along its steady state (the higher one already
-    sits at ``Z*``, where its depth change is exactly 0), so one root per pair is found."""
+    sits at ``Z*``, where its depth change is exactly 0), so one root per pair is found. The
+    higher one still takes the differentiated step (``d = -g dz / r'(0)``, 0 in value) with its
+    own ``dz = Z* - Z``: at equal beds the derivative is then the mean of the one-sided ones, as
+    ``max(Z_i, Z_j)`` gives the hydrostatic reconstruction."""
     left_lower = L.Z < R.Z
-    low = jax.tree_util.tree_map(lambda a, b: jnp.where(left_lower, a, b), sl, sr)
+    low, high = (jax.tree_util.tree_map(lambda a, b: jnp.where(left_lower, a, b), x, y)
+                 for x, y in ((sl, sr), (sr, sl)))
     z_star = jnp.maximum(L.Z, R.Z)
     dz_l, dz_r = z_star - L.Z, z_star - R.Z
-    dz = jnp.where(left_lower, dz_l, dz_r)
-    possible = (sl.share > 0) & (sr.share > 0) & (sl.sub == sr.sub) & has_steady_root(low.h, low.q2, dz, g)
-    dz_l, dz_r, dz = (jnp.where(possible, v, 0.0) for v in (dz_l, dz_r, dz))
-    d, moved = _newton_root(low.h, low.q2, dz, g, NEWTON_STEPS)
+    dz_low = jnp.where(left_lower, dz_l, dz_r)
+    dz_high = jnp.where(left_lower, dz_r, dz_l)
+    possible = ((sl.share > 0) & (sr.share > 0) & (sl.sub == sr.sub)
+                & has_steady_root(low.h, low.q2, dz_low, g, low.kinetic))
+    dz_low, dz_high = (jnp.where(possible, v, 0.0) for v in (dz_low, dz_high))
+    d, moved = _newton_root(low.h, low.q2, dz_low, g, NEWTON_STEPS)
     converged = moved <= NEWTON_TOLERANCE * jnp.sqrt(jnp.finfo(d.dtype).eps) * low.h
-    # Both sides take the differentiated step, each with its own dz (0 in value for the higher
-    # one, whose depth change stays exactly 0): at equal beds the derivative is then the mean
-    # of the one-sided ones, as for max(Z_i, Z_j) in the hydrostatic reconstruction.
-    h_l = sl.h + _implicit_step(jnp.where(left_lower, d, 0.0), sl.h, sl.q2, dz_l, g)
-    h_r = sr.h + _implicit_step(jnp.where(left_lower, 0.0, d), sr.h, sr.q2, dz_r, g)
-    h_low = jnp.where(left_lower, h_l, h_r)
+    h_low = low.h + _implicit_step(d, low.h, low.q2, dz_low, g, low.kinetic)
+    h_high = high.h - g * dz_high * high.inv_slope
+    h_l = jnp.where(left_lower, h_low, h_high)
+    h_r = jnp.where(left_lower, h_high, h_low)
     theta = jnp.minimum(jnp.minimum(sl.share, sr.share), critical_ramp(low.q2 / (g * h_low**3)))
     theta = jnp.where(possible & converged, theta, 0.0)
     u_l, u_r = L.q / h_l, R.q / h_r
