@@ -98,7 +98,7 @@ FILM_DEPTH = 1e-6
 #: ``hydrodynamic``: hydrostatic reconstruction where ``|Fr^2 - 1| <= CRITICAL_BAND``, fully
 #: hydrodynamic beyond twice that (:func:`critical_ramp`)
 CRITICAL_BAND = 0.2
-#: ``hydrodynamic``: Newton iterations of the steady-state reconstruction
+#: ``hydrodynamic``: Newton iterations of the steady-state reconstruction after the linear first one
 NEWTON_STEPS = 8
 #: ``hydrodynamic``: a pair whose last Newton update exceeds this times ``sqrt(eps) h`` falls back
 NEWTON_TOLERANCE = 1e-2
@@ -403,15 +403,17 @@ def has_steady_root(h, q2, dz, g, kinetic=None):
     return (head > 0) & (g * third * third * third >= q2)
 
 
-def _newton_root(h, q2, dz, g, newton_steps):
-    """``newton_steps`` Newton iterations for the root of :func:`_bernoulli_residual` from
-    ``d = 0``, without derivatives; also the size of the last update. With ``s = h + d`` each
-    update is ``r / r' = s (s^2 r) / (s^3 r')``, one division:
-    ``s^2 r = d (g s^2 - q^2 (2 h + d) / (2 h^2)) + g dz s^2`` and ``s^3 r' = g s^3 - q^2``."""
-    h, q2, dz = (jax.lax.stop_gradient(v) for v in (h, q2, dz))
-    half = 0.5 * q2 / (h * h)
-    d = jnp.zeros_like(h)
-    update = jnp.zeros_like(h)
+def _newton_root(h, q2, kinetic, inv_slope, dz, g, newton_steps):
+    """Root of :func:`_bernoulli_residual` by Newton, without derivatives, and the size of the
+    last update. The first step from ``d = 0`` is the linearisation ``d = -g dz / r'(0)``
+    (``inv_slope = 1/r'(0)``, ``kinetic = q^2/(2 g h^2)``); ``newton_steps`` more follow. With
+    ``s = h + d`` each is ``r / r' = s (s^2 r) / (s^3 r')``, one division:
+    ``s^2 r = d (g s^2 - g k (2 h + d)) + g dz s^2`` (``k`` the kinetic head) and
+    ``s^3 r' = g s^3 - q^2``."""
+    h, q2, kinetic, inv_slope, dz = (jax.lax.stop_gradient(v) for v in (h, q2, kinetic, inv_slope, dz))
+    half = g * kinetic  # q^2 / (2 h^2)
+    d = -g * dz * inv_slope
+    update = d
     for _ in range(newton_steps):
         s = h + d
         s2 = s * s
@@ -443,8 +445,10 @@ def steady_depth_change(h, q2, dz, g, newton_steps=NEWTON_STEPS):
     slope does (:func:`_implicit_step`), which gives the implicit-function derivative
     ``dd/dtheta = -r_theta / r'`` at the root (exact up to the residual), at the cost of a single
     differentiated step."""
-    d, update = _newton_root(h, q2, dz, g, newton_steps)
-    return _implicit_step(d, h, q2, dz, g), update
+    kinetic = q2 / (2.0 * g * h * h)
+    inv_slope = 1.0 / (g - q2 / h**3)
+    d, update = _newton_root(h, q2, kinetic, inv_slope, dz, g, newton_steps)
+    return _implicit_step(d, h, q2, dz, g, kinetic), update
 
 
 def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCandidate, g):
@@ -466,7 +470,7 @@ def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCand
     possible = ((sl.share > 0) & (sr.share > 0) & (sl.sub == sr.sub)
                 & has_steady_root(low.h, low.q2, dz_low, g, low.kinetic))
     dz_low, dz_high = (jnp.where(possible, v, 0.0) for v in (dz_low, dz_high))
-    d, moved = _newton_root(low.h, low.q2, dz_low, g, NEWTON_STEPS)
+    d, moved = _newton_root(low.h, low.q2, low.kinetic, low.inv_slope, dz_low, g, NEWTON_STEPS)
     converged = moved <= NEWTON_TOLERANCE * jnp.sqrt(jnp.finfo(d.dtype).eps) * low.h
     h_low = low.h + _implicit_step(d, low.h, low.q2, dz_low, g, low.kinetic)
     h_high = high.h - g * dz_high * high.inv_slope
