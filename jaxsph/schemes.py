@@ -68,13 +68,16 @@ On a smooth steady state (``q`` and ``E`` constant) the two reconstructed states
 coincide and every momentum pair term vanishes; the mass line leaves ``-2 q S_i``, zero on the
 lattice and with ``fvpm`` weights. Rule (where the reconstruction is not used): the pair's
 hydrodynamic share is ``theta = min`` of :func:`critical_ramp` over ``Fr^2`` of both particles and
-of both reconstructed states (0 within ``CRITICAL_BAND`` of ``Fr^2 = 1``, 1 beyond twice that),
-and ``theta = 0`` unless both particles are wet (``h > FILM_DEPTH``) and moving, lie on the same
-branch, a steady root exists on both sides and Newton has converged. The pair then uses the
-blend ``theta U* + (1 - theta) U^hydrostatic`` of the two reconstructions (flux inputs and
-kinetic terms); ``theta = 0`` is exactly the ``hydrostatic`` scheme (lake at rest bit for bit,
-fronts and dry beds as there), and the blend is continuous in the state, which avoids the limit
-cycles a hard switch caused at hydraulic jumps. Positivity: the reconstructed depth may exceed
+of the reconstructed state (0 within ``CRITICAL_BAND`` of ``Fr^2 = 1``, 1 beyond
+``CRITICAL_BAND + CRITICAL_RAMP``), of a depth ramp (0 at ``h <= FILM_DEPTH``, 1 from twice
+that) and of a ramp in the depth change (1 while ``|h*/h - 1| <= 1/2``, 0 from 1); and
+``theta = 0`` unless both particles are moving, lie on the same branch, a steady root exists and
+Newton has converged. The pair then uses the blend ``theta U* + (1 - theta) U^hydrostatic`` of the
+two reconstructions (flux inputs and kinetic terms); ``theta = 0`` is exactly the ``hydrostatic``
+scheme (lake at rest bit for bit, fronts and dry beds as there). The ramps make ``theta``
+continuous in the state except at a change of branch, where no steady root exists, and where
+Newton fails (which the depth-change ramp keeps away from the pairs it weights); a hard switch
+instead of the ramps caused limit cycles at hydraulic jumps. Positivity: the reconstructed depth may exceed
 ``h_k`` (supercritical branch), so a pair's CFL speed is scaled by ``max(1, h*_k / h_k)``.
 """
 
@@ -96,8 +99,9 @@ DRY_DEPTH = 1e-10
 #: ``wb``: depth at or below which a particle counts as a shoreline film (metres)
 FILM_DEPTH = 1e-6
 #: ``hydrodynamic``: hydrostatic reconstruction where ``|Fr^2 - 1| <= CRITICAL_BAND``, fully
-#: hydrodynamic beyond twice that (:func:`critical_ramp`)
+#: hydrodynamic beyond ``CRITICAL_BAND + CRITICAL_RAMP`` (:func:`critical_ramp`)
 CRITICAL_BAND = 0.2
+CRITICAL_RAMP = 0.4
 #: ``hydrodynamic``: Newton iterations of the steady-state reconstruction after the linear first one
 NEWTON_STEPS = 8
 #: ``hydrodynamic``: a pair whose last Newton update exceeds this times ``sqrt(eps) h`` falls back
@@ -363,11 +367,18 @@ class SteadyCandidate(NamedTuple):
     inv_slope: jnp.ndarray
 
 
-def critical_ramp(froude2):
-    """``0`` for ``|Fr^2 - 1| <= CRITICAL_BAND``, ``1`` beyond twice that, smoothstep between:
-    ``t^2 (3 - 2 t)`` with ``t = (|Fr^2 - 1| - band) / band``, continuous with its derivative."""
-    t = jnp.clip((jnp.abs(froude2 - 1.0) - CRITICAL_BAND) / CRITICAL_BAND, 0.0, 1.0)
+def smoothstep(t):
+    """``t^2 (3 - 2 t)`` on ``t`` clipped to ``[0, 1]``: 0 below 0, 1 above 1, C1 in between."""
+    t = jnp.clip(t, 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
+
+
+def critical_ramp(froude2):
+    """``0`` for ``|Fr^2 - 1| <= CRITICAL_BAND``, ``1`` beyond ``CRITICAL_BAND + CRITICAL_RAMP``,
+    :func:`smoothstep` of ``t = (|Fr^2 - 1| - band) / ramp`` between (continuous with its
+    derivative). A ramp of 0.2 (instead of 0.4) left bump-shock on 30 %-jittered particles at
+    N = 100 (seed 3) in a limit cycle."""
+    return smoothstep((jnp.abs(froude2 - 1.0) - CRITICAL_BAND) / CRITICAL_RAMP)
 
 
 def steady_candidates(f: Fields, g) -> SteadyCandidate:
@@ -375,7 +386,7 @@ def steady_candidates(f: Fields, g) -> SteadyCandidate:
     wet_moving = (f.h > FILM_DEPTH) & (f.q != 0)
     h = jnp.where(wet_moving, f.h, 1.0)
     froude2 = jnp.where(wet_moving, f.q * f.q, 0.25 * g) / (g * h**3)
-    share = jnp.where(wet_moving, critical_ramp(froude2), 0.0)
+    share = jnp.where(wet_moving, critical_ramp(froude2) * smoothstep(f.h / FILM_DEPTH - 1.0), 0.0)
     used = share > 0
     h = jnp.where(used, h, 1.0)
     q2 = jnp.where(used, f.q * f.q, 0.25 * g)
@@ -476,7 +487,9 @@ def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCand
     h_high = high.h - g * dz_high * high.inv_slope
     h_l = jnp.where(left_lower, h_low, h_high)
     h_r = jnp.where(left_lower, h_high, h_low)
-    theta = jnp.minimum(jnp.minimum(sl.share, sr.share), critical_ramp(low.q2 / (g * h_low**3)))
+    change = jnp.abs(h_low / low.h - 1.0)  # the reconstruction may move a depth by up to 100 %
+    theta = jnp.minimum(jnp.minimum(sl.share, sr.share),
+                        jnp.minimum(critical_ramp(low.q2 / (g * h_low**3)), smoothstep(2.0 * (1.0 - change))))
     theta = jnp.where(possible & converged, theta, 0.0)
     u_l, u_r = L.q / h_l, R.q / h_r
     s_l, s_r = wave_speeds(u_l, _safe_sqrt(g * h_l), u_r, _safe_sqrt(g * h_r))

@@ -13,7 +13,7 @@ import pytest
 
 import jaxsph
 from jaxsph import exact
-from jaxsph.schemes import (CRITICAL_BAND, fields, has_steady_root, hydrodynamic_pairs,
+from jaxsph.schemes import (CRITICAL_BAND, CRITICAL_RAMP, fields, has_steady_root, hydrodynamic_pairs,
                             steady_depth_change)
 from conftest import EPS, run_steps
 
@@ -155,7 +155,7 @@ def test_rule_switches_to_hydrostatic_only_near_the_critical_point():
     share = np.asarray(hydrodynamic_pairs(fields(h_ext, q_ext, frozen.topography, G), frozen.operator, G))
     froude2 = r.q**2 / (G * r.h**3)
     assert np.all(share[np.abs(froude2 - 1) <= CRITICAL_BAND] < 1)
-    far = (np.abs(froude2 - 1) > 2 * CRITICAL_BAND) & (np.abs(r.x - 10) > 3)
+    far = (np.abs(froude2 - 1) > CRITICAL_BAND + CRITICAL_RAMP) & (np.abs(r.x - 10) > 3)
     assert far.sum() > 40 and np.all(share[far] == 1)
 
 
