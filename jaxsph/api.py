@@ -23,7 +23,7 @@ from .kernels import DEFAULT_KERNEL, get_kernel
 from .model import Model, Params, State, get_dtype, make_model
 from .particles import ParticleSet, jittered, lattice
 from .scenes import Scene, call_user_code, get_scene
-from .schemes import DEFAULT_SCHEME, fields, get_scheme
+from .schemes import DEFAULT_SCHEME, get_scheme
 from .solver import Rollout, check_cfl, check_max_dt, integrate, rollout, warm_up
 from .weights import CORRECTIONS, get_weights
 
@@ -116,8 +116,7 @@ class Problem:
         state = self.state0 if state is None else state
         params = self.params if params is None else params
         frozen = self.model.freeze(params)
-        h, q = self.model.extend(state)
-        f = fields(h, q, frozen.topography, self.model.g)
+        f = self.model.fields(state, frozen)
         return np.asarray(share(f, frozen.operator, self.model.g), dtype=np.float64)
 
     def rollout(self, n_steps: int, state: State | None = None, params: Params | None = None,

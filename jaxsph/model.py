@@ -29,7 +29,7 @@ from .kernels import Kernel, get_kernel
 from .neighbours import Neighbourhood, build, check_capacity
 from .operators import PairOperator
 from .particles import ParticleSet
-from .schemes import Scheme, Tendency, fields, get_scheme
+from .schemes import Fields, Scheme, Tendency, fields, get_scheme
 from .weights import KernelGradients, get_weights
 
 
@@ -164,12 +164,15 @@ class Model:
         h_r, q_r = self.right.ghost(h[nb.right_source], q[nb.right_source], h[-1], q[-1], self.g)
         return jnp.concatenate([h_l, h, h_r]), jnp.concatenate([q_l, q, q_r])
 
+    def fields(self, state: State, frozen: Frozen) -> Fields:
+        """The scheme's per-particle fields over the extended set (ghosts included)."""
+        h_ext, q_ext = self.extend(state)
+        return fields(h_ext, q_ext, frozen.topography, self.g)
+
     def tendency(self, state: State, frozen: Frozen, t=0.0) -> Tendency:
         """``dh/dt``, ``dq/dt`` (plus a friction damping rate, if declared) and the CFL rate at
         the interior particles, at time ``t``."""
-        h_ext, q_ext = self.extend(state)
-        f = fields(h_ext, q_ext, frozen.topography, self.g)
-        k = self.scheme.tendency(f, frozen.operator, self.g, self.flux)
+        k = self.scheme.tendency(self.fields(state, frozen), frozen.operator, self.g, self.flux)
         if not self.effects:
             return k
         dh, dq, damping = total_terms(self.effects, frozen.effects, t, state,

@@ -390,15 +390,17 @@ def steady_candidates(f: Fields, g) -> SteadyCandidate:
     used = share > 0
     h = jnp.where(used, h, 1.0)
     q2 = jnp.where(used, f.q * f.q, 0.25 * g)
-    froude2 = q2 / (g * h**3)
+    froude2 = jnp.where(used, froude2, 0.25)  # that of the calm (h, q^2) = (1, g/4) elsewhere
     return SteadyCandidate(share, froude2 < 1.0, h, q2, froude2 * h / 2.0,
                            jax.lax.stop_gradient(1.0 / (g * (1.0 - froude2))))
 
 
-def _bernoulli_residual(d, h, q2, dz, g):
+def _bernoulli_residual(d, h, kinetic, dz, g):
     """``r(d) = q^2/2 (1/(h + d)^2 - 1/h^2) + g (d + dz)``, factored so that ``r(0) = g dz``
-    exactly: ``d (g - q^2 (2 h + d) / (2 h^2 (h + d)^2)) + g dz``."""
-    return d * (g - q2 * (2.0 * h + d) / (2.0 * h * h * (h + d) ** 2)) + g * dz
+    exactly: ``d (g - g k (2 h + d) / (h + d)^2) + g dz`` with the kinetic head
+    ``k = q^2/(2 g h^2)``."""
+    s = h + d
+    return d * (g - g * kinetic * (2.0 * h + d) / (s * s)) + g * dz
 
 
 def has_steady_root(h, q2, dz, g, kinetic=None):
@@ -433,16 +435,14 @@ def _newton_root(h, q2, kinetic, inv_slope, dz, g, newton_steps):
     return d, jnp.abs(update)
 
 
-def _implicit_step(d, h, q2, dz, g, kinetic=None):
+def _implicit_step(d, h, q2, kinetic, dz, g):
     """One Newton step from the (undifferentiated) root ``d`` with frozen slope: the value moves by
     round-off only, and the derivative is the implicit-function one, ``-r_theta / r'``
-    (``kinetic``: ``q^2/(2 g h^2)``, to save a division)."""
+    (``kinetic``: ``q^2/(2 g h^2)``)."""
     d = jax.lax.stop_gradient(d)
-    kinetic = q2 / (2.0 * g * h * h) if kinetic is None else kinetic
     s = h + d
     slope = jax.lax.stop_gradient(g - q2 / (s * s * s))
-    residual = d * (g - g * kinetic * (2.0 * h + d) / (s * s)) + g * dz
-    return d - residual / slope
+    return d - _bernoulli_residual(d, h, kinetic, dz, g) / slope
 
 
 def steady_depth_change(h, q2, dz, g, newton_steps=NEWTON_STEPS):
@@ -459,7 +459,7 @@ def steady_depth_change(h, q2, dz, g, newton_steps=NEWTON_STEPS):
     kinetic = q2 / (2.0 * g * h * h)
     inv_slope = 1.0 / (g - q2 / h**3)
     d, update = _newton_root(h, q2, kinetic, inv_slope, dz, g, newton_steps)
-    return _implicit_step(d, h, q2, dz, g, kinetic), update
+    return _implicit_step(d, h, q2, kinetic, dz, g), update
 
 
 def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCandidate, g):
@@ -483,11 +483,12 @@ def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCand
     dz_low, dz_high = (jnp.where(possible, v, 0.0) for v in (dz_low, dz_high))
     d, moved = _newton_root(low.h, low.q2, low.kinetic, low.inv_slope, dz_low, g, NEWTON_STEPS)
     converged = moved <= NEWTON_TOLERANCE * jnp.sqrt(jnp.finfo(d.dtype).eps) * low.h
-    h_low = low.h + _implicit_step(d, low.h, low.q2, dz_low, g, low.kinetic)
+    h_low = low.h + _implicit_step(d, low.h, low.q2, low.kinetic, dz_low, g)
     h_high = high.h - g * dz_high * high.inv_slope
     h_l = jnp.where(left_lower, h_low, h_high)
     h_r = jnp.where(left_lower, h_high, h_low)
-    change = jnp.abs(h_low / low.h - 1.0)  # the reconstruction may move a depth by up to 100 %
+    ratio = h_low / low.h
+    change = jnp.abs(ratio - 1.0)  # the reconstruction may move a depth by up to 100 %
     theta = jnp.minimum(jnp.minimum(sl.share, sr.share),
                         jnp.minimum(critical_ramp(low.q2 / (g * h_low**3)), smoothstep(2.0 * (1.0 - change))))
     theta = jnp.where(possible & converged, theta, 0.0)
@@ -499,15 +500,20 @@ def _hydrodynamic_pair(L: Fields, R: Fields, sl: SteadyCandidate, sr: SteadyCand
     pair = jax.tree_util.tree_map(lambda a, b: theta * a + (1.0 - theta) * b, hydro, static)
     kinetic_l = theta * a_l + (1.0 - theta) * L.q * L.u
     kinetic_r = theta * a_r + (1.0 - theta) * R.q * R.u
-    growth = jnp.where(theta > 0, jnp.maximum(1.0, h_low / low.h), 1.0)
+    growth = jnp.where(theta > 0, jnp.maximum(1.0, ratio), 1.0)
     return pair, kinetic_l, kinetic_r, growth, theta
 
 
-def hydrodynamic(f: Fields, op: PairOperator, g, flux) -> Tendency:
+def _hydrodynamic_rows(f: Fields, op: PairOperator, g):
+    """:func:`_hydrodynamic_pair` for every stencil row."""
     candidates = steady_candidates(f, g)
+    return [_hydrodynamic_pair(L, R, sl, sr, g)
+            for (L, R), (sl, sr) in zip(_rows(f, op.offsets, op.n), _rows(candidates, op.offsets, op.n))]
+
+
+def hydrodynamic(f: Fields, op: PairOperator, g, flux) -> Tendency:
     mass, mom_l, mom_r, lam = [], [], [], []
-    for (L, R), (sl, sr) in zip(_rows(f, op.offsets, op.n), _rows(candidates, op.offsets, op.n)):
-        pair, kinetic_l, kinetic_r, growth, _ = _hydrodynamic_pair(L, R, sl, sr, g)
+    for pair, kinetic_l, kinetic_r, growth, _ in _hydrodynamic_rows(f, op, g):
         f_h, t_l, t_r, speed = _pair_terms(pair, g, flux)
         mass.append(f_h)
         mom_l.append(t_l - kinetic_l)
@@ -520,13 +526,8 @@ def hydrodynamic_pairs(f: Fields, op: PairOperator, g):
     """Per interior particle, the mean hydrodynamic share ``theta`` of its pairs (weighted by
     ``w_j |Psi_ij|``): 1 where the scheme is fully well balanced, 0 where every pair uses the
     hydrostatic reconstruction. A diagnostic for plots (where does the rule switch?)."""
-    candidates = steady_candidates(f, g)
-    used, ones = [], []
-    for (L, R), (sl, sr) in zip(_rows(f, op.offsets, op.n), _rows(candidates, op.offsets, op.n)):
-        theta = _hydrodynamic_pair(L, R, sl, sr, g)[-1]
-        used.append(theta)
-        ones.append(jnp.ones_like(theta))
-    return abs_pair_sum(op, used) / abs_pair_sum(op, ones)
+    used = [row[-1] for row in _hydrodynamic_rows(f, op, g)]
+    return abs_pair_sum(op, used) / abs_pair_sum(op, [jnp.ones_like(theta) for theta in used])
 
 
 @dataclass(frozen=True)

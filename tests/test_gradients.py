@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph.schemes import fields, hydrodynamic_pairs
 
 N, STEPS, DT = 100, 200, 0.01
 
@@ -30,9 +29,7 @@ def problem(request):
     start = jaxsph.State(p.state0.h, jnp.full(N, p.scene.notes["discharge"]))
     w = jnp.asarray(p.w)
     if request.param == "hydrodynamic":
-        frozen = p.model.freeze(p.params)
-        f = fields(*p.model.extend(start), frozen.topography, p.model.g)
-        assert np.all(np.asarray(hydrodynamic_pairs(f, frozen.operator, p.model.g)) == 1.0)
+        assert np.all(p.share(start) == 1.0)
 
     def loss(params):
         out = p.rollout(STEPS, state=start, params=params, dt=DT)

@@ -13,8 +13,7 @@ import pytest
 
 import jaxsph
 from jaxsph import exact
-from jaxsph.schemes import (CRITICAL_BAND, CRITICAL_RAMP, fields, has_steady_root, hydrodynamic_pairs,
-                            steady_depth_change)
+from jaxsph.schemes import CRITICAL_BAND, CRITICAL_RAMP, has_steady_root, steady_depth_change
 from conftest import EPS, run_steps
 
 G = 9.81
@@ -150,9 +149,8 @@ def test_rule_switches_to_hydrostatic_only_near_the_critical_point():
     fall back to the hydrostatic reconstruction; far from it every pair is hydrodynamic."""
     r = jaxsph.simulate("bump-transcritical", 100, scheme="hydrodynamic")
     p = jaxsph.setup("bump-transcritical", 100, scheme="hydrodynamic")
-    frozen = p.model.freeze(p.params)
-    h_ext, q_ext = p.model.extend(jaxsph.State(jnp.asarray(r.h), jnp.asarray(r.q)))
-    share = np.asarray(hydrodynamic_pairs(fields(h_ext, q_ext, frozen.topography, G), frozen.operator, G))
+    share = p.share(jaxsph.State(jnp.asarray(r.h), jnp.asarray(r.q)))
+    np.testing.assert_array_equal(share, r.share)
     froude2 = r.q**2 / (G * r.h**3)
     assert np.all(share[np.abs(froude2 - 1) <= CRITICAL_BAND] < 1)
     far = (np.abs(froude2 - 1) > CRITICAL_BAND + CRITICAL_RAMP) & (np.abs(r.x - 10) > 3)
