@@ -13,7 +13,8 @@ import pytest
 
 import jaxsph
 from jaxsph import exact
-from jaxsph.schemes import CRITICAL_BAND, CRITICAL_RAMP, has_steady_root, steady_depth_change
+from jaxsph.schemes import (CRITICAL_BAND, CRITICAL_RAMP, _hydrodynamic_pair, fields, has_steady_root,
+                            steady_candidates, steady_depth_change)
 from conftest import EPS, run_steps
 
 G = 9.81
@@ -62,6 +63,22 @@ def test_steady_depth_change_derivative_is_the_implicit_one():
     fd = (float(steady_depth_change(jnp.asarray(h), jnp.asarray(q2), jnp.asarray(dz + step), G)[0])
           - float(steady_depth_change(jnp.asarray(h), jnp.asarray(q2), jnp.asarray(dz - step), G)[0])) / (2 * step)
     assert grad == pytest.approx(fd, rel=1e-8)
+
+
+@pytest.mark.parametrize("q, deeper", [(5.0, True), (0.5, False)])
+def test_cfl_speed_grows_where_the_reconstruction_deepens_the_water(q, deeper):
+    """Positivity: on the supercritical branch a rising bed deepens the reconstructed state
+    (``h* > h``), and the pair's CFL speed is multiplied by ``h*/h``; subcritically ``h* < h``
+    and the factor is 1."""
+    h, dz = 0.5, 0.01
+    f = fields(jnp.full(2, h), jnp.full(2, q), jnp.asarray([0.0, dz]), G)
+    c = steady_candidates(f, G)
+    left, right = (type(f)(*(v[i:i + 1] for v in f)) for i in (0, 1))
+    cl, cr = (type(c)(*(v[i:i + 1] for v in c)) for i in (0, 1))
+    _, _, _, growth, theta = _hydrodynamic_pair(left, right, cl, cr, G)
+    d = float(steady_depth_change(jnp.asarray(h), jnp.asarray(q * q), jnp.asarray(dz), G)[0])
+    assert float(theta[0]) == 1.0 and (d > 0) == deeper
+    assert float(growth[0]) == pytest.approx(max(1.0, (h + d) / h), rel=1e-14)
 
 
 # --- moving steady states ----------------------------------------------------------------------
@@ -145,14 +162,16 @@ def test_transcritical_cases_converge_at_least_as_well_as_hydrostatic(scene):
 
 
 def test_rule_switches_to_hydrostatic_only_near_the_critical_point():
-    """At the transcritical steady state the pairs around the crest (``|Fr^2 - 1| <=`` the band)
-    fall back to the hydrostatic reconstruction; far from it every pair is hydrodynamic."""
+    """At the transcritical steady state every pair of a particle within the band around the
+    crest (``|Fr^2 - 1| <= CRITICAL_BAND``) falls back to the hydrostatic reconstruction; far
+    from it every pair is hydrodynamic."""
     r = jaxsph.simulate("bump-transcritical", 100, scheme="hydrodynamic")
     p = jaxsph.setup("bump-transcritical", 100, scheme="hydrodynamic")
     share = p.share(jaxsph.State(jnp.asarray(r.h), jnp.asarray(r.q)))
     np.testing.assert_array_equal(share, r.share)
     froude2 = r.q**2 / (G * r.h**3)
-    assert np.all(share[np.abs(froude2 - 1) <= CRITICAL_BAND] < 1)
+    band = np.abs(froude2 - 1) <= CRITICAL_BAND
+    assert band.sum() >= 2 and np.all(share[band] == 0.0)
     far = (np.abs(froude2 - 1) > CRITICAL_BAND + CRITICAL_RAMP) & (np.abs(r.x - 10) > 3)
     assert far.sum() > 40 and np.all(share[far] == 1)
 
