@@ -14,6 +14,7 @@ import jax as _jax
 if not _os.environ.get("JAXSPH_NO_X64"):
     _jax.config.update("jax_enable_x64", True)
 
+from . import status  # noqa: E402
 from ._errors import JaxsphError  # noqa: E402
 from .api import Problem, Result, check_params, check_state, run, setup, simulate  # noqa: E402
 from .boundaries import Inflow, Outflow, Periodic, Transmissive, Wall  # noqa: E402
@@ -27,6 +28,7 @@ from .particles import ParticleSet, from_positions, jittered, lattice  # noqa: E
 from .scenes import SCENES, Scene, get_scene, load_scene_file  # noqa: E402
 from .schemes import SCHEMES, get_scheme  # noqa: E402
 from .solver import Rollout, integrate, rollout, step  # noqa: E402
+from .status import Status  # noqa: E402
 from .weights import WEIGHTS, FiniteVolumeParticles, KernelGradients, Voronoi, get_weights  # noqa: E402
 
 __version__ = "0.1.0"
@@ -35,9 +37,9 @@ __all__ = [
     "EFFECTS", "FLUXES", "INTEGRATORS", "KERNELS", "SCENES", "SCHEMES", "WEIGHTS",
     "Chezy", "DarcyWeisbach", "EffectFields", "ExplicitRK", "FiniteVolumeParticles", "Inflow",
     "JaxsphError", "Kernel", "KernelGradients", "Manning", "Model", "Outflow", "ParticleSet", "Params", "Periodic", "Problem", "Rain",
-    "Result", "Rollout", "Scene", "State", "Term", "Transmissive", "Voronoi", "Wall", "WaterBudget",
+    "Result", "Rollout", "Scene", "State", "Status", "Term", "Transmissive", "Voronoi", "Wall", "WaterBudget",
     "check_params", "check_state", "from_positions", "get_kernel", "get_scene", "get_scheme",
     "get_weights",
     "integrate", "jittered", "lattice", "load_scene_file", "make_model", "rollout", "run",
-    "setup", "simulate", "step", "water_budget",
+    "setup", "simulate", "status", "step", "water_budget",
 ]

@@ -24,7 +24,8 @@ from .model import Model, Params, State, get_dtype, make_model
 from .particles import ParticleSet, jittered, lattice
 from .scenes import Scene, call_user_code, get_scene
 from .schemes import DEFAULT_SCHEME, get_scheme
-from .solver import Rollout, check_cfl, check_max_dt, integrate, rollout, warm_up
+from .status import Status
+from .solver import DEFAULT_MAX_STEPS, Rollout, check_cfl, check_dt, check_max_dt, integrate, rollout, warm_up
 from .weights import CORRECTIONS, get_weights
 
 DEFAULT_RATIO = 1.3
@@ -120,18 +121,30 @@ class Problem:
         return np.asarray(share(f, frozen.operator, self.model.g), dtype=np.float64)
 
     def rollout(self, n_steps: int, state: State | None = None, params: Params | None = None,
-                **options) -> Rollout:
-        """Differentiable ``lax.scan`` rollout (see :func:`jaxsph.solver.rollout`)."""
+                check: bool = True, **options) -> Rollout:
+        """Differentiable ``lax.scan`` rollout (see :func:`jaxsph.solver.rollout`).
+
+        Concrete inputs are checked first; ``Rollout.status`` records what went wrong inside
+        the scan, and with ``check=True`` (default) a fatal status raises a
+        :class:`JaxsphError` when the result is concrete (not under ``jit``/``grad``, where
+        the caller reads ``status`` instead).
+        """
         state = self.state0 if state is None else state
         params = self.params if params is None else params
         if all(_is_concrete(v) for v in jax.tree_util.tree_leaves((state, params))):
             check_state(state)
             check_params(params, self.model.n, self.model.scheme.datum_free)
+            self.model.check_width(params.kernel_width)
         if "cfl" in options:
             check_cfl(options["cfl"])
+        if options.get("dt") is not None and _is_concrete(options["dt"]):
+            check_dt(options["dt"])
         options.setdefault("max_dt", self.scene.max_dt)
         check_max_dt(options["max_dt"])
-        return rollout(self.model, state, params, n_steps, **options)
+        out = rollout(self.model, state, params, n_steps, **options)
+        if check and _is_concrete(out.status.flags):
+            out.status.raise_if_failed("the rollout")
+        return out
 
 
 def _call_scene(scene: Scene, callback: str, *args):
@@ -231,6 +244,7 @@ class Result:
     history_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     scene_def: Scene | None = field(default=None, repr=False)
     share: np.ndarray | None = None  # hydrodynamic share per particle at the end (Problem.share)
+    status: Status | None = None  # the run's status (only non-fatal flags: a failed run raises)
 
     @property
     def n(self) -> int:
@@ -290,7 +304,7 @@ class Result:
 
 def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DEFAULT_CFL,
         dt=None, steady_tol=None, save_every=None, progress=False, chunk_steps=2000,
-        max_dt=None) -> Result:
+        max_dt=None, max_steps=DEFAULT_MAX_STEPS) -> Result:
     """Run a :class:`Problem` forward (see :func:`simulate`); ``max_dt`` defaults to the scene's."""
     scene = problem.scene
     get_integrator(integrator)
@@ -308,7 +322,7 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
     out = integrate(problem.model, problem.state0, problem.params, float(t_final),
                     integrator=integrator, cfl=cfl, dt=dt, steady_tol=steady_tol,
                     save_every=save_every, chunk_steps=chunk_steps, progress=progress,
-                    label=scene.name, max_dt=max_dt)
+                    label=scene.name, max_dt=max_dt, max_steps=max_steps)
     model = problem.model
     hist_h = np.stack([f.h for f in out.frames]) if save_every else np.zeros((0, model.n))
     hist_q = np.stack([f.q for f in out.frames]) if save_every else np.zeros((0, model.n))
@@ -323,6 +337,7 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
         compile_time=compile_time, times=out.times if save_every else np.zeros(0),
         history_h=hist_h, history_q=hist_q, scene_def=scene,
         share=None if model.scheme.share is None else problem.share(out.state),
+        status=Status(*(np.asarray(v) for v in out.status)),
     )
 
 
@@ -332,7 +347,7 @@ def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme
              cfl: float = DEFAULT_CFL, dt: float | None = None, flux=DEFAULT_FLUX, correction="m1",
              steady_tol: float | None = None, save_every: float | None = None,
              progress: bool = False, dtype="float64", max_dt: float | None = None,
-             weights=None) -> Result:
+             weights=None, max_steps: int = DEFAULT_MAX_STEPS) -> Result:
     """Simulate a named scene and return a :class:`Result`.
 
     Steady scenes run until the residual (see :mod:`jaxsph.solver`) falls below the scene's
@@ -340,12 +355,15 @@ def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme
     runs to exactly that time instead. Other scenes stop at their reference time unless
     ``t_final`` is given. ``save_every`` (seconds) keeps frames in ``history_h/q``.
     ``max_dt`` caps the CFL step (default: the scene's ``max_dt``, if any). ``weights`` picks
-    the pair-weight family (see :func:`setup`).
+    the pair-weight family (see :func:`setup`). A run that would take more than ``max_steps``
+    steps is refused (see :func:`jaxsph.solver.integrate`); ``Result.status`` holds what the
+    run's status found (:mod:`jaxsph.status`).
     """
     problem = setup(scene, n_particles, scheme=scheme, kernel=kernel, ratio=ratio, jitter=jitter,
                     seed=seed, flux=flux, correction=correction, dtype=dtype, weights=weights)
     return run(problem, integrator=integrator, t_final=t_final, cfl=cfl, dt=dt,
-               steady_tol=steady_tol, save_every=save_every, progress=progress, max_dt=max_dt)
+               steady_tol=steady_tol, save_every=save_every, progress=progress, max_dt=max_dt,
+               max_steps=max_steps)
 
 
 __all__ = ["Problem", "Result", "setup", "simulate", "run", "check_state", "check_params"]

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import status
 from ._errors import JaxsphError
 from .boundaries import check_pair
 from .effects import EffectFields, check_effects, initial_parameters, total_terms
@@ -97,23 +98,49 @@ class Model:
 
     # -- parameter-dependent, time-independent -------------------------------------------
     def check_width(self, width) -> None:
-        """Refuse pairs reaching past the neighbourhood (on the host when possible)."""
-        reach = self.weights.reach(self.kernel, width)
-        if reach is None:
-            return
+        """Refuse, on the host, a kernel width whose pairs reach past the neighbourhood or whose
+        pair weights do not bridge the gap between neighbouring particles. A traced width
+        (inside ``jit``/``grad``) is checked by :meth:`width_flags` in the run's status."""
         try:
-            value = float(reach)
+            value = float(width)
         except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
-            # traced (inside jit/grad): the same check runs on the host when the value exists
-            jax.debug.callback(lambda s: check_capacity(self.neighbourhood, float(s)), reach)
-            check = getattr(self.weights, "check", None)
-            if check is not None:
-                jax.debug.callback(lambda l: check(self.neighbourhood, self.kernel, float(l)), width)
             return
-        check_capacity(self.neighbourhood, value)
-        check = getattr(self.weights, "check", None)
-        if check is not None:
-            check(self.neighbourhood, self.kernel, float(width))
+        reach = self.weights.reach(self.kernel, value)
+        if reach is not None:
+            check_capacity(self.neighbourhood, float(reach))
+        gap, after = self.largest_gap()
+        bridge = self.weights.bridge(self.kernel, value)
+        if bridge is not None and not gap < float(bridge):
+            dx = self.particles.mean_spacing
+            needed = value * gap / float(bridge) / dx
+            raise JaxsphError(
+                f"the kernel does not reach the neighbouring particles: {self.weights.name} weights of "
+                f"the {self.kernel.name} kernel with width l = {value:.4g} (l/dx = {value / dx:.4g}, "
+                f"dx = {dx:.4g}) bridge gaps shorter than {float(bridge):.4g}, but the gap after "
+                f"x = {after:.6g} is {gap:.4g}; use a kernel ratio l/dx above {needed:.4g}")
+
+    def largest_gap(self) -> tuple[float, float]:
+        """The largest distance between neighbouring particles, ghosts included, and the
+        position of the particle before it."""
+        x = np.asarray(self.neighbourhood.x, dtype=np.float64)
+        gaps = np.diff(x)
+        i = int(np.argmax(gaps))
+        return float(gaps[i]), float(x[i])
+
+    def width_flags(self, width) -> jnp.ndarray:
+        """Status flags of a (possibly traced) kernel width: ``KERNEL_OVER_CAPACITY`` past the
+        neighbourhood's capacity (or not positive and finite), ``KERNEL_TOO_NARROW`` when the
+        pair weights do not bridge the largest gap (see :meth:`check_width`)."""
+        width = jnp.asarray(width, self.dtype)
+        flags = status.flag(~(jnp.isfinite(width) & (width > 0)), status.KERNEL_OVER_CAPACITY)
+        reach = self.weights.reach(self.kernel, width)
+        cap = self.neighbourhood.radius
+        if reach is not None and not np.isnan(cap):
+            flags |= status.flag(reach > cap * (1 + 1e-6), status.KERNEL_OVER_CAPACITY)
+        bridge = self.weights.bridge(self.kernel, width)
+        if bridge is not None:
+            flags |= status.flag(~(self.largest_gap()[0] < bridge), status.KERNEL_TOO_NARROW)
+        return flags
 
     def operator(self, width) -> PairOperator:
         """Pair weights and volumes of the model's weight family at kernel width ``width``."""

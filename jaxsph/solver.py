@@ -10,6 +10,11 @@
   steady state, run in chunks of steps so that the host can show progress. Chunks only split
   the loop, so the result does not depend on the chunk size.
 
+Every loop carries a :class:`~jaxsph.status.Status` (negative depth, non-finite values, CFL
+number above 1, kernel out of range, no time progress) with the time and step where it first
+went wrong; ``integrate`` stops at that step and raises one :class:`~jaxsph.JaxsphError`,
+``rollout`` returns it (``Rollout.status``) so that it survives ``jit``.
+
 Steady-state residual (units 1/s), evaluated on the first-stage tendency of every step::
 
     residual = max_i |dh_i/dt| / h_ref + max_i |dq_i/dt| / (h_ref sqrt(g h_ref)),
@@ -31,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import status as st
 from ._errors import JaxsphError
 from ._progress import Progress
 from .effects import net_dq
@@ -76,13 +82,24 @@ def cfl_step(rate, cfl):
 
 class StepOutput(NamedTuple):
     """What :func:`step` returns; ``courant = dt * max_i rate_i`` is the step's CFL number
-    (at most ``cfl`` for CFL steps; worth watching when ``dt`` is given)."""
+    (at most ``cfl`` for CFL steps; worth watching when ``dt`` is given); ``flags`` are the
+    :mod:`jaxsph.status` flags the step raised (0 for a healthy step)."""
 
     state: State
     t: jnp.ndarray
     dt: jnp.ndarray
     residual: jnp.ndarray
     courant: jnp.ndarray
+    flags: jnp.ndarray
+
+
+def step_flags(new: State, t, t_new, dt, courant) -> jnp.ndarray:
+    """Status flags of one step: the new state's, a non-finite ``dt``, a Courant number above 1
+    (beyond the rounding of ``dt = CFL / max rate`` at ``CFL = 1``), and no time progress."""
+    eps = jnp.finfo(new.h.dtype).eps
+    flags = st.state_flags(new.h, new.q) | st.flag(~jnp.isfinite(dt), st.NON_FINITE)
+    flags |= st.flag(courant > 1 + 16 * eps, st.CFL_ABOVE_ONE)
+    return flags | st.flag(~(t_new > t), st.NO_PROGRESS)
 
 
 def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", cfl=0.9,
@@ -114,20 +131,39 @@ def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", c
 
     new, stages = method.step(rhs, state, k1, t, dt)
     courant = jax.lax.stop_gradient(dt * jnp.max(k1.rate))
-    out = StepOutput(new, t_new, dt, residual(model, state, k1), courant)
+    flags = jax.lax.stop_gradient(step_flags(new, t, t_new, dt, courant))
+    out = StepOutput(new, t_new, dt, residual(model, state, k1), courant, flags)
     return (out, stages) if with_stages else out
 
 
 class Rollout(NamedTuple):
-    """Result of :func:`rollout`: final state and time, optional saved frames, and the largest
+    """Result of :func:`rollout`: final state and time, optional saved frames, the largest
     CFL number ``dt * max_i rate_i`` met on the way (above 1 a given ``dt`` was too long for
-    the positivity guarantee)."""
+    the positivity guarantee), and the run's :class:`~jaxsph.status.Status`."""
 
     state: State
     t: jnp.ndarray
     history: State | None
     times: jnp.ndarray | None
     max_courant: jnp.ndarray
+    status: st.Status
+
+
+def initial_status(model: Model, state: State, params: Params, t0) -> st.Status:
+    """The status before the first step: the input state's flags and the kernel width's."""
+    flags = st.state_flags(state.h, state.q) | model.width_flags(params.kernel_width)
+    return st.merge(st.clean(model.dtype), jax.lax.stop_gradient(flags), t0, 0)
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_save_every(save_every) -> int:
+    """A rollout's ``save_every``: a whole number of steps, 0 for no frames."""
+    if isinstance(save_every, bool) or not float(save_every).is_integer() or int(save_every) < 0:
+        raise JaxsphError(f"save_every must be a non-negative whole number of steps, got {save_every!r}")
+    return int(save_every)
 
 
 def rollout(model: Model, state: State, params: Params, n_steps: int, *, integrator="euler",
@@ -136,29 +172,35 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     """``n_steps`` steps by ``lax.scan`` (pure and differentiable in ``state`` and ``params``).
 
     ``save_every = m > 0`` stores the state after every ``m`` steps in ``history``.
-    ``checkpoint=True`` rematerialises inner scans in the backward pass.
+    ``checkpoint=True`` rematerialises inner scans in the backward pass. Nothing raises inside
+    the scan: ``Rollout.status`` records the first failure (see :mod:`jaxsph.status`).
     """
+    if isinstance(n_steps, bool) or not float(n_steps).is_integer() or int(n_steps) < 0:
+        raise JaxsphError(f"number of steps must be a non-negative whole number, got {n_steps!r}")
     n_steps = int(n_steps)
-    if n_steps < 0:
-        raise JaxsphError(f"number of steps must be non-negative, got {n_steps}")
+    save_every = check_save_every(save_every)
+    if dt is not None and _is_concrete(dt):
+        check_dt(dt)
     frozen = model.freeze(params)
     t0 = jnp.asarray(t0, model.dtype)
-    start = (state, t0, jnp.zeros((), model.dtype))
+    start = (state, t0, jnp.zeros((), model.dtype), initial_status(model, state, params, t0),
+             jnp.asarray(0, jnp.int32))
 
     def body(carry, _):
-        s, t, top = carry
+        s, t, top, status, count = carry
         out = step(model, frozen, s, t, integrator=integrator, cfl=cfl, dt=dt, max_dt=max_dt)
-        return (out.state, out.t, jnp.maximum(top, out.courant)), None
+        status = st.merge(status, out.flags, t, count + 1)
+        return (out.state, out.t, jnp.maximum(top, out.courant), status, count + 1), None
 
     if save_every:
-        inner = int(save_every)
+        inner = save_every
     elif checkpoint:
         inner = max(1, int(round(math.sqrt(n_steps))))
     else:
         inner = 0
     if inner == 0 or n_steps == 0:
-        (s, t, top), _ = jax.lax.scan(body, start, None, length=n_steps)
-        return Rollout(s, t, None, None, top)
+        (s, t, top, status, _), _ = jax.lax.scan(body, start, None, length=n_steps)
+        return Rollout(s, t, None, None, top, status)
 
     def chunk(carry, _):
         carry, _ = jax.lax.scan(body, carry, None, length=inner)
@@ -170,26 +212,29 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     carry, saved = jax.lax.scan(chunk, start, None, length=outer)
     if remainder:
         carry, _ = jax.lax.scan(body, carry, None, length=remainder)
-    s, t, top = carry
+    s, t, top, status, _ = carry
     if save_every:
-        return Rollout(s, t, saved[0], saved[1], top)
-    return Rollout(s, t, None, None, top)
+        return Rollout(s, t, saved[0], saved[1], top, status)
+    return Rollout(s, t, None, None, top, status)
 
 
 class Tracked(NamedTuple):
-    """Outcome of :func:`track_depth`: final state and time, step count, and the smallest depth
-    met after any step (a positivity check that does not depend on where frames are saved)."""
+    """Outcome of :func:`track_depth`: final state and time, step count, the smallest depth
+    met after any step (a positivity check that does not depend on where frames are saved),
+    and the run's :class:`~jaxsph.status.Status` (the loop stops at a fatal flag)."""
 
     state: State
     t: jnp.ndarray
     steps: jnp.ndarray
     min_depth: jnp.ndarray
+    status: st.Status
 
 
 def track_depth(model: Model, state: State, params: Params, t_final, *, integrator="euler",
                 cfl=0.9, max_dt=None) -> Tracked:
     """CFL-stepped run to ``t_final`` (one ``lax.while_loop``, jitted) keeping ``min_i h_i`` over
-    every step; for stability studies. The last step is shortened to land on ``t_final``."""
+    every step; for stability studies. The last step is shortened to land on ``t_final``. It
+    does not raise when the run fails: see ``Tracked.status``."""
     method = get_integrator(integrator)
     check_cfl(cfl)
     check_max_dt(max_dt)
@@ -201,10 +246,13 @@ def track_depth(model: Model, state: State, params: Params, t_final, *, integrat
         def body(c: Tracked):
             out = step(model, frozen, c.state, c.t, integrator=method, cfl=cfl, t_stop=t_stop,
                        max_dt=max_dt)
-            return Tracked(out.state, out.t, c.steps + 1, jnp.minimum(c.min_depth, jnp.min(out.state.h)))
+            return Tracked(out.state, out.t, c.steps + 1, jnp.minimum(c.min_depth, jnp.min(out.state.h)),
+                           st.merge(c.status, out.flags, c.t, c.steps + 1))
 
-        start = Tracked(state0, jnp.asarray(0.0, model.dtype), jnp.asarray(0), jnp.min(state0.h))
-        return jax.lax.while_loop(lambda c: c.t < t_stop, body, start)
+        t0 = jnp.asarray(0.0, model.dtype)
+        start = Tracked(state0, t0, jnp.asarray(0), jnp.min(state0.h),
+                        initial_status(model, state0, params, t0))
+        return jax.lax.while_loop(lambda c: (c.t < t_stop) & (c.status.flags & st.FATAL == 0), body, start)
 
     return run(state, params, jnp.asarray(t_final, model.dtype))
 
@@ -214,29 +262,27 @@ class _Loop(NamedTuple):
     t: jnp.ndarray
     steps: jnp.ndarray
     residual: jnp.ndarray
+    status: st.Status
 
 
 @partial(jax.jit, static_argnames=("model", "integrator", "fixed_dt"))
 def _advance(model, integrator, fixed_dt, params, loop, t_stop, tol, max_steps, cfl, dt, max_dt):
-    """While-loop over steps until ``t_stop``, ``residual <= tol`` or ``max_steps`` more steps."""
+    """While-loop over steps until ``t_stop``, ``residual <= tol``, ``max_steps`` more steps or
+    a fatal status flag."""
     frozen = model.freeze(params)
     start = loop.steps
 
     def cond(c: _Loop):
-        return (c.t < t_stop) & (c.residual > tol) & (c.steps - start < max_steps)
+        healthy = (c.status.flags & st.FATAL) == 0
+        return (c.t < t_stop) & (c.residual > tol) & (c.steps - start < max_steps) & healthy
 
     def body(c: _Loop):
         out = step(model, frozen, c.state, c.t, integrator=integrator, cfl=cfl,
                    dt=dt if fixed_dt else None, t_stop=t_stop, max_dt=max_dt)
-        return _Loop(out.state, out.t, c.steps + 1, out.residual)
+        return _Loop(out.state, out.t, c.steps + 1, out.residual,
+                     st.merge(c.status, out.flags, c.t, c.steps + 1))
 
     return jax.lax.while_loop(cond, body, loop)
-
-
-@jax.jit
-def _health(state: State):
-    finite = jnp.all(jnp.isfinite(state.h)) & jnp.all(jnp.isfinite(state.q))
-    return finite, jnp.min(state.h)
 
 
 @dataclass
@@ -251,24 +297,36 @@ class Integration:
     times: np.ndarray
     frames: list  # list of State (NumPy), one per saved time
     wall_time: float
+    status: st.Status | None = None  # non-fatal flags (CFL above 1 with a fixed dt) may be set
 
 
-def _check_health(state: State, t_from: float, t_to: float) -> None:
-    finite, h_min = (np.asarray(v) for v in _health(state))
-    if not finite:
-        raise JaxsphError(
-            f"the solution became non-finite between t = {t_from:.6g} and t = {t_to:.6g}; "
-            "lower the CFL number or check the input"
-        )
-    if h_min < 0:
-        raise JaxsphError(
-            f"the depth became negative (min h = {h_min:.3e}) between t = {t_from:.6g} and "
-            f"t = {t_to:.6g}; lower the CFL number"
-        )
+def _raise_for(loop: _Loop, fixed_dt: bool) -> None:
+    """One :class:`JaxsphError` for a fatal status, naming the cause, the step and the time."""
+    status = loop.status
+    if status.ok:
+        return
+    flags = int(status.first)
+    where = f"in step {int(status.step)} (from t = {float(status.time):.6g})"
+    if int(status.step) == 0:
+        where = "in the initial data"
+    if flags & st.NON_FINITE:
+        cause = ("the fixed time step may be too long" if fixed_dt
+                 else "the step obeyed the CFL condition, so the scheme itself broke down here")
+        raise JaxsphError(f"the solution became non-finite {where}: {cause}")
+    if flags & st.NEGATIVE_DEPTH:
+        h_min = float(np.min(np.asarray(loop.state.h)))
+        raise JaxsphError(f"the depth became negative (min h = {h_min:.3e}) {where}; lower the CFL "
+                          "number" + (" or the fixed dt" if fixed_dt else ""))
+    if flags & st.NO_PROGRESS:
+        raise JaxsphError(f"time stopped advancing {where}: the time step is below the resolution "
+                          "of t; raise the CFL number (or dt) or shorten the run")
+    status.raise_if_failed("the run")
 
 
-def _start(state: State, dtype) -> _Loop:
-    return _Loop(state, jnp.asarray(0.0, dtype), jnp.asarray(0), jnp.asarray(np.inf, dtype))
+def _start(model: Model, state: State, params: Params) -> _Loop:
+    t0 = jnp.asarray(0.0, model.dtype)
+    return _Loop(state, t0, jnp.asarray(0), jnp.asarray(np.inf, model.dtype),
+                 initial_status(model, state, params, t0))
 
 
 def _call_advance(model, integrator, dt, params, loop, t_stop, tol, max_steps, cfl, max_dt=None):
@@ -281,27 +339,60 @@ def _call_advance(model, integrator, dt, params, loop, t_stop, tol, max_steps, c
 
 def warm_up(model: Model, state: State, params: Params, *, integrator="euler", dt=None) -> None:
     """Compile the forward loop without taking a step (so timings exclude compilation)."""
-    loop = _call_advance(model, integrator, dt, params, _start(state, model.dtype), 1.0, -np.inf, 0, 0.5)
-    jax.block_until_ready(_health(loop.state))
+    loop = _call_advance(model, integrator, dt, params, _start(model, state, params), 1.0, -np.inf, 0, 0.5)
+    jax.block_until_ready(loop.state)
+
+
+DEFAULT_MAX_STEPS = 10_000_000
+
+
+def check_t_final(t_final, dtype) -> float:
+    """A positive, finite final time that the compiled loop can represent: XLA flushes
+    subnormal numbers to zero, so a time below the smallest normal float is refused."""
+    t_final = float(t_final)
+    if not (math.isfinite(t_final) and t_final > 0):
+        raise JaxsphError(f"final time must be positive and finite, got {t_final}")
+    tiny = float(np.finfo(dtype).tiny)
+    if t_final < tiny:
+        raise JaxsphError(f"final time {t_final:.3g} is below the smallest normal {np.dtype(dtype).name} "
+                          f"({tiny:.3g}), which the compiled loop treats as 0")
+    return t_final
+
+
+def _check_step_budget(steps: int, t_now: float, t_final: float, max_steps: int, steady: bool) -> None:
+    """Refuse a run that will not end in ``max_steps`` steps: after ``steps`` steps to ``t_now``
+    a run to ``t_final`` at the same mean step needs ``steps * t_final / t_now`` (a steady
+    run may stop earlier, so only the steps actually taken count there)."""
+    if steady or steps == 0 or t_now <= 0:
+        return
+    needed = steps * (t_final / t_now)
+    if needed > max_steps:
+        raise JaxsphError(f"reaching t = {t_final:.6g} would take about {needed:.2g} steps at the "
+                          f"present mean step ({t_now / steps:.3g} s), more than max_steps = "
+                          f"{max_steps}; shorten the run or raise max_steps")
 
 
 def integrate(model: Model, state: State, params: Params, t_final: float, *, integrator="euler",
               cfl=0.9, dt=None, steady_tol=None, save_every=None, chunk_steps=2000,
-              progress=False, label="", max_dt=None) -> Integration:
+              progress=False, label="", max_dt=None, max_steps=DEFAULT_MAX_STEPS) -> Integration:
     """Forward run to ``t_final``, or to a steady state (``steady_tol``) within ``t_final``.
 
     Frames are saved at ``t = k * save_every`` (the step is shortened to land on them) and at
-    the end. Raises :class:`~jaxsph.JaxsphError` if the state becomes non-finite or negative.
+    the end. The loop stops at the first step that sets a fatal status flag
+    (:mod:`jaxsph.status`: negative depth, non-finite values, kernel out of range, no time
+    progress) and raises one :class:`~jaxsph.JaxsphError` naming it, the step and the time; a
+    run that would need more than ``max_steps`` steps is refused after its first chunk.
     """
     cfl = check_cfl(cfl)
-    t_final = float(t_final)
-    if not (math.isfinite(t_final) and t_final > 0):
-        raise JaxsphError(f"final time must be positive and finite, got {t_final}")
+    dtype = model.dtype
+    t_final = check_t_final(t_final, dtype)
     check_dt(dt)
     check_max_dt(max_dt)
     get_integrator(integrator)
     model.check_width(params.kernel_width)
-    dtype = model.dtype
+    max_steps = int(max_steps)
+    if max_steps < 1:
+        raise JaxsphError(f"max_steps must be at least 1, got {max_steps}")
     tol = -np.inf if steady_tol is None else float(steady_tol)
     stops = [t_final]
     if save_every:
@@ -311,29 +402,33 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
     chunk_steps = int(chunk_steps)
     if chunk_steps < 1:
         raise JaxsphError(f"chunk_steps must be at least 1, got {chunk_steps}")
-    loop = _start(state, dtype)
+    loop = _start(model, state, params)
+    _raise_for(loop, dt is not None)
     times, frames = [0.0], [State(np.asarray(state.h), np.asarray(state.q))]
     bar = Progress(t_final, label=label, enabled=progress)
     start = time.perf_counter()
-    t_prev = 0.0
     done = False
     for t_stop in stops:
         while True:
             steps_before = int(loop.steps)
-            loop = _call_advance(model, integrator, dt, params, loop, t_stop, tol, chunk_steps, cfl,
-                                 max_dt)
+            if steps_before >= max_steps:
+                raise JaxsphError(f"the run took max_steps = {max_steps} steps and reached only "
+                                  f"t = {float(loop.t):.6g} of {t_final:.6g}; raise max_steps or "
+                                  "shorten the run")
+            chunk = min(chunk_steps, max_steps - steps_before)
+            loop = _call_advance(model, integrator, dt, params, loop, t_stop, tol, chunk, cfl, max_dt)
+            _raise_for(loop, dt is not None)
             t_now = float(loop.t)
-            _check_health(loop.state, t_prev, t_now)
             if int(loop.steps) == steps_before and t_now < t_stop and not float(loop.residual) <= tol:
                 raise JaxsphError(f"the run stalled at t = {t_now:.6g}: the steady-state residual is "
                                   f"{float(loop.residual)} (not a number?)")
-            t_prev = t_now
             bar.update(t_now, int(loop.steps), float(loop.residual) if steady_tol else None)
             if float(loop.residual) <= tol:
                 done = True
                 break
             if t_now >= t_stop:
                 break
+            _check_step_budget(int(loop.steps), t_now, t_final, max_steps, steady_tol is not None)
         times.append(t_now)
         frames.append(State(np.asarray(loop.state.h), np.asarray(loop.state.q)))
         if done:
@@ -350,4 +445,5 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
         times=np.asarray(times),
         frames=frames,
         wall_time=wall,
+        status=loop.status,
     )

@@ -7,6 +7,9 @@ value with
 * ``name`` (what ``weights=`` and ``--weights`` accept),
 * ``reach(kernel, width)``: the distance up to which pairs interact (``None``: nearest
   neighbours only), so the neighbourhood is built for it and a wider kernel is refused,
+* ``bridge(kernel, width)``: the gaps between neighbouring particles the weights bridge are
+  those shorter than this (``None``: any gap); a narrower kernel would cut the particle set into
+  pieces that exchange no water, so it is refused,
 * ``operator(nb, kernel, width, dtype)``: the :class:`~jaxsph.operators.PairOperator`, carrying
   its volumes; differentiable in ``width``.
 
@@ -73,6 +76,10 @@ class KernelGradients:
     def reach(self, kernel: Kernel, width):
         return kernel.support(width)
 
+    def bridge(self, kernel: Kernel, width):
+        """``W'(r) = 0`` from the support radius ``R`` on: neighbours must be closer than ``R``."""
+        return kernel.support(width)
+
     def operator(self, nb: Neighbourhood, kernel: Kernel, width, dtype) -> PairOperator:
         r = jnp.asarray(nb.distance, dtype=dtype)
         psi = -kernel.derivative(r, width)
@@ -99,6 +106,9 @@ class Voronoi:
 
     def reach(self, kernel: Kernel, width):
         return None
+
+    def bridge(self, kernel: Kernel, width):
+        return None  # neighbouring cells always share a face
 
     def operator(self, nb: Neighbourhood, kernel: Kernel, width, dtype) -> PairOperator:
         if nb.offsets != 1:
@@ -143,17 +153,10 @@ class FiniteVolumeParticles:
     def reach(self, kernel: Kernel, width):
         return 2.0 * kernel.support(width)
 
-    def check(self, nb: Neighbourhood, kernel: Kernel, width: float) -> None:
-        """Refuse a gap between neighbouring particles that no kernel covers: there
-        ``sum_k W_k = 0`` and the partition of unity does not exist."""
-        gaps = np.diff(np.asarray(nb.x, dtype=np.float64))
-        diameter = 2.0 * float(kernel.support(width))
-        if gaps.max() >= diameter:
-            i = int(np.argmax(gaps))
-            raise JaxsphError(
-                f"fvpm weights need every gap between particles to be shorter than the kernel's "
-                f"support diameter {diameter:.4g}; the gap after x = {nb.x[i]:.6g} is {gaps[i]:.4g}: "
-                "increase the kernel width (ratio) or choose weights='sph' or 'fv'")
+    def bridge(self, kernel: Kernel, width):
+        """``psi_i`` and ``psi_j`` overlap, and ``sum_k W_k > 0`` in between, only where the gap
+        is shorter than the support diameter ``2 R``."""
+        return 2.0 * kernel.support(width)
 
     def integrals(self, nb: Neighbourhood, kernel: Kernel, width, dtype):
         """``(beta, volumes)``: ``beta[k-1, a] = beta_{a, a+k}`` and ``volumes[a] = int psi_a``

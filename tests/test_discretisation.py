@@ -108,9 +108,12 @@ def test_kernel_support_wider_than_neighbourhood_is_refused():
     wide = p.params._replace(kernel_width=p.params.kernel_width * 1.2)
     with pytest.raises(jaxsph.JaxsphError, match="wider than the neighbourhood"):
         p.rollout(5, params=wide)
-    # inside jit/grad the same check runs as a host callback and stops the computation
-    with pytest.raises(Exception, match="wider than the neighbourhood"):
-        jax.block_until_ready(jax.jit(lambda pr: p.rollout(5, params=pr).state.h)(wide))
+    # inside jit/grad the check cannot raise: the rollout's status carries it to the caller
+    status = jax.jit(lambda pr: p.rollout(5, params=pr).status)(wide)
+    assert int(status.flags) & jaxsph.status.KERNEL_OVER_CAPACITY and int(status.step) == 0
+    with pytest.raises(jaxsph.JaxsphError, match="kernel over capacity"):
+        status.raise_if_failed()
+    assert int(jax.jit(lambda pr: p.rollout(5, params=pr).status.flags)(p.params)) == 0
     # a problem built with room to spare accepts it
     q = jaxsph.setup("dam-stoker", 50, ratio=1.3, max_ratio=1.6)
     assert np.all(np.isfinite(np.asarray(q.rollout(5, params=wide).state.h)))

@@ -166,7 +166,10 @@ def test_fvpm_refuses_a_gap_no_kernel_covers():
     x = np.sort(np.random.default_rng(1).uniform(0, 10, 30))  # largest gap 1.75 > 2R = 0.87
     with pytest.raises(JaxsphError, match="gap"):
         jaxsph.setup("dam-stoker", particles=jaxsph.from_positions(x, (0.0, 10.0)))
-    jaxsph.setup("dam-stoker", particles=jaxsph.from_positions(x, (0.0, 10.0)), weights="sph")
+    # kernel gradients vanish beyond R: the same gap would cut the channel in two
+    with pytest.raises(JaxsphError, match="does not reach the neighbouring particles"):
+        jaxsph.setup("dam-stoker", particles=jaxsph.from_positions(x, (0.0, 10.0)), weights="sph")
+    jaxsph.setup("dam-stoker", particles=jaxsph.from_positions(x, (0.0, 10.0)), weights="fv")
 
 
 def test_fvpm_refuses_a_kernel_wider_than_its_neighbourhood():
