@@ -1,0 +1,104 @@
+"""Positivity of every scheme and integrator at wet/dry fronts over topography (issue 8).
+
+SSP-RK2/RK3 are convex combinations of Euler steps taken with the step chosen at the first
+stage, so they keep ``h >= 0`` only if no Euler stage makes a near-dry particle much faster than
+the first stage's CFL rate allows. Before the desingularised film velocity
+(:func:`jaxsph.schemes.film_velocity`), ``poster`` with ``ssprk3`` on ``lake-emerged`` went
+negative at t = 13.8 and non-finite at t = 14.9 (N = 200), and ``ssprk2`` needed 4722 steps to
+t = 50 against 1192 for Euler.
+"""
+
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph.solver import track_depth
+
+SCHEMES = ["wb", "poster", "naive", "hydrostatic", "fv", "hydrodynamic"]
+INTEGRATORS = ["euler", "ssprk2", "ssprk3"]
+N = 100
+T_FINAL = 2.0
+
+
+def _dam(name, topography, level, x_dam):
+    """Still water at free surface ``level`` left of ``x_dam``, dry beyond; walls at both ends."""
+    def initial(x, Z, dtype=np.float64):
+        h = np.where(np.asarray(x) < x_dam, np.maximum(level - np.asarray(Z, np.float64), 0.0), 0.0)
+        return h.astype(dtype), np.zeros_like(h, dtype=dtype)
+
+    return jaxsph.Scene(name, name, (0.0, 10.0), topography, initial, jaxsph.Wall(), jaxsph.Wall(),
+                        "unsteady", T_FINAL)
+
+
+def beach(x):
+    """A 1:2 beach rising from x = 5."""
+    return np.maximum(0.0, (np.asarray(x, np.float64) - 5.0) / 2.0)
+
+
+def cliff(x):
+    """A plateau 1 m high left of x = 5 (the dam sits on it and falls over the edge)."""
+    return np.where(np.asarray(x, np.float64) < 5.0, 1.0, 0.0)
+
+
+def square_wave(x):
+    """Blocks 0.2 m high, ~1.6 m long."""
+    return np.where(np.sin(2.0 * np.asarray(x, np.float64)) > 0, 0.2, 0.0)
+
+
+SCENES = {
+    "beach": _dam("dam-beach", beach, 0.5, 5.0),
+    "cliff": _dam("dam-cliff", cliff, 1.5, 3.0),
+    "square": _dam("dam-square", square_wave, 0.15, 3.0),
+}
+
+
+#: still open: poster's shoreline imbalance over steps and slopes makes one SSP-RK3 stage exceed
+#: the first stage's CFL rate (N = 100, t = 2: beach -3.9e-5 (0 before the film velocity),
+#: square -1.4e-3 at t = 0.045 (non-finite before, finite now))
+OPEN = {("beach", "poster", "ssprk3"), ("square", "poster", "ssprk3")}
+
+
+def tracked(scene, scheme, integrator, cfl, t_final=T_FINAL, n=N):
+    p = jaxsph.setup(scene, n, scheme=scheme)
+    return track_depth(p.model, p.state0, p.params, t_final, integrator=integrator, cfl=cfl)
+
+
+def min_depth(scene, scheme, integrator, cfl, t_final=T_FINAL, n=N):
+    out = tracked(scene, scheme, integrator, cfl, t_final, n)
+    finite = bool(np.all(np.isfinite(np.asarray(out.state.h))) and np.all(np.isfinite(np.asarray(out.state.q))))
+    return float(out.min_depth), float(out.t), finite
+
+
+def _cases():
+    for scene in SCENES:
+        for scheme in SCHEMES:
+            for integrator in INTEGRATORS:
+                marks = ([pytest.mark.xfail(strict=True, reason="poster + ssprk3 at fronts over topography: open")]
+                         if (scene, scheme, integrator) in OPEN else [])
+                yield pytest.param(scene, scheme, integrator, marks=marks)
+
+
+@pytest.mark.parametrize("scene, scheme, integrator", list(_cases()))
+def test_dam_over_topography_stays_positive(scene, scheme, integrator):
+    h_min, t, finite = min_depth(SCENES[scene], scheme, integrator, 0.9)
+    assert finite and t == T_FINAL
+    assert h_min >= 0.0
+
+
+@pytest.mark.parametrize("integrator", ["ssprk2", "ssprk3"])
+@pytest.mark.parametrize("scene", list(SCENES))
+def test_wb_small_cfl_stays_positive(scene, integrator):
+    h_min, t, finite = min_depth(SCENES[scene], "wb", integrator, 0.05, t_final=0.5)
+    assert finite and t == 0.5
+    assert h_min >= 0.0
+
+
+@pytest.mark.parametrize("integrator", ["ssprk2", "ssprk3"])
+def test_poster_emerged_lake_drifts_but_stays_positive(integrator):
+    """Poster is not balanced at the emerged crest (a slow drift, see test_poster.py), but the
+    multi-stage integrators must not blow up."""
+    out = tracked("lake-emerged", "poster", integrator, 0.9, t_final=50.0, n=200)
+    assert np.all(np.isfinite(np.asarray(out.state.h))) and float(out.t) == 50.0
+    assert float(out.min_depth) >= 0.0
+    euler = tracked("lake-emerged", "poster", "euler", 0.9, t_final=50.0, n=200)
+    assert int(out.steps) <= 1.5 * int(euler.steps)  # films no longer set the step (4722 vs 1192 before)
