@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -21,23 +22,43 @@ from .fluxes import DEFAULT_FLUX
 from .integrators import DEFAULT_INTEGRATOR, get_integrator
 from .kernels import DEFAULT_KERNEL, get_kernel
 from .model import Model, Params, State, get_dtype, make_model
-from .particles import ParticleSet, jittered, lattice
+from .particles import ParticleSet, check_count, check_seed, jittered, lattice
 from .scenes import Scene, call_user_code, get_scene
 from .schemes import DEFAULT_SCHEME, get_scheme
 from .solver import Rollout, check_cfl, check_max_dt, integrate, rollout, warm_up
-from .weights import CORRECTIONS, get_weights
+from .weights import CORRECTIONS, FiniteVolumeParticles, KernelGradients, get_weights
 
 DEFAULT_RATIO = 1.3
 DEFAULT_CFL = 0.9
 DEFAULT_PARTICLES = 200
+MAX_FRAMES = 100_000  # saved frames per run (save_every): far more than any plot or gauge needs
 
 
 def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
-def check_state(state: State) -> None:
-    """Refuse NaN/infinite values and negative depths (host check on concrete arrays)."""
+def check_state_layout(state, n: int, dtype) -> None:
+    """Refuse a state that is not ``(h, q)`` with shape ``(n,)`` each, in the model's floating
+    dtype (shapes and dtypes are static, so this works on traced states too)."""
+    if not (isinstance(state, (tuple, list)) and len(state) == 2):
+        raise JaxsphError(f"the state must be a pair (h, q), got {type(state).__name__}")
+    expected = np.dtype(dtype)
+    for name, value in zip(("h", "q"), state):
+        shape, given = tuple(jnp.shape(value)), jnp.result_type(value)
+        if shape != (n,):
+            raise JaxsphError(f"state {name} must have shape ({n},), one value per interior "
+                              f"particle, got shape {shape}")
+        if given != expected:
+            raise JaxsphError(f"state {name} must have the model's dtype {expected.name}, got "
+                              f"{np.dtype(given).name}")
+
+
+def check_state(state: State, n: int | None = None, dtype=None) -> None:
+    """Refuse NaN/infinite values and negative depths (host check on concrete arrays); with
+    ``n`` and ``dtype``, also a state of another shape or dtype (:func:`check_state_layout`)."""
+    if n is not None:
+        check_state_layout(state, n, jnp.float64 if dtype is None else dtype)
     h, q = (np.asarray(v) for v in state)
     if not (np.all(np.isfinite(h)) and np.all(np.isfinite(q))):
         raise JaxsphError("the state contains NaN or infinite values")
@@ -124,6 +145,7 @@ class Problem:
         """Differentiable ``lax.scan`` rollout (see :func:`jaxsph.solver.rollout`)."""
         state = self.state0 if state is None else state
         params = self.params if params is None else params
+        check_state_layout(state, self.model.n, self.model.dtype)
         if all(_is_concrete(v) for v in jax.tree_util.tree_leaves((state, params))):
             check_state(state)
             check_params(params, self.model.n, self.model.scheme.datum_free)
@@ -154,6 +176,60 @@ def _scene_arrays(scene: Scene, particles: ParticleSet, dtype):
             raise JaxsphError(f"scene {scene.name!r}: initial(x, Z, dtype) returned {name} of shape "
                               f"{v.shape} for {n} particles")
     return z, h0, q0
+
+
+def physical_memory() -> int:
+    """Bytes of physical memory of this machine (``SC_PAGE_SIZE * SC_PHYS_PAGES``)."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def bytes_per_particle(family, kernel, ratio: float) -> float:
+    """An upper estimate of a run's peak memory per interior particle, in bytes (float64).
+
+    Measured as peak RSS on the CPU (dam-stoker, a few Euler steps), with ``K`` stencil rows:
+
+    * kernel gradients (and Voronoi weights, K = 1): about 130 B + 145 B per row (slope between
+      N = 1e5 and 1e6: 420 B at ratio 1.3, K = 2; 1.0 kB at ratio 3, K = 6; ssprk3 adds
+      120 B); taken as 150 B + 150 B per row;
+    * fvpm: its quadrature holds ``pieces x nodes x (2K + 2)`` values per particle for each of
+      the ``K`` rows (``pieces = 1 + 2 (1 + knots)`` per particle): 80 kB at ratio 1.3 (K = 5,
+      16 nodes; slope between N = 3e4 and 1e5), 285 kB at ratio 2.6 (K = 10, N = 3e4), i.e.
+      about ``3.5 x 8 B x pieces x nodes x K (2K + 2)``.
+
+    ``K`` is taken as ``ceil(reach / dx)``, one row more than the lattice needs (a jittered
+    set may need it), so the estimate runs up to 40 % high.
+    """
+    reach = family.reach(kernel, float(ratio))  # in units of dx
+    rows = 1 if reach is None else max(1, math.ceil(reach))
+    estimate = 150.0 + 150.0 * rows
+    if isinstance(family, FiniteVolumeParticles):
+        pieces = 1 + 2 * (1 + len(kernel.knots))
+        estimate += 28.0 * pieces * family.nodes * rows * (2 * rows + 2)
+    return estimate
+
+
+def _planned_weights(scheme, weights, jitter: float, particles: ParticleSet | None):
+    """The weight family :func:`jaxsph.model.default_weights` will pick, known before any
+    particle is placed (kernel gradients become fvpm off the lattice)."""
+    if weights is not None:
+        return get_weights(weights)
+    family = get_scheme(scheme).weights
+    off_lattice = jitter != 0 if particles is None else particles.spacing is None
+    if isinstance(family, KernelGradients) and off_lattice:
+        return get_weights("fvpm")
+    return family
+
+
+def check_memory(n: int, family, kernel, ratio: float) -> None:
+    """Refuse a particle count whose estimated footprint (:func:`bytes_per_particle`) exceeds
+    the machine's physical memory, before anything is allocated."""
+    need = n * bytes_per_particle(family, get_kernel(kernel), ratio)
+    have = physical_memory()
+    if need > have:
+        raise JaxsphError(
+            f"{n} particles do not fit in memory: a run with {family.name} weights needs about "
+            f"{need / 2**30:.3g} GiB ({bytes_per_particle(family, get_kernel(kernel), ratio):.0f} "
+            f"B per particle), this machine has {have / 2**30:.3g} GiB")
 
 
 def make_particles(scene: Scene, n_particles: int, jitter: float = 0.0, seed: int = 0) -> ParticleSet:
@@ -188,6 +264,17 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
     max_ratio = ratio if max_ratio is None else float(max_ratio)
     if max_ratio < ratio:
         raise JaxsphError(f"max_ratio ({max_ratio}) must be at least ratio ({ratio})")
+    seed = check_seed(seed)
+    if particles is None:
+        n_particles = check_count(n_particles)
+    else:
+        if not isinstance(particles, ParticleSet):
+            raise JaxsphError(f"particles must be a jaxsph ParticleSet, got {type(particles).__name__}")
+        if tuple(particles.domain) != tuple(float(v) for v in scene.domain):
+            raise JaxsphError(f"the particles cover {particles.domain}, not the scene's domain "
+                              f"{tuple(float(v) for v in scene.domain)}")
+        n_particles = particles.n
+    check_memory(n_particles, _planned_weights(scheme, weights, jitter, particles), kernel, max_ratio)
     if particles is None:
         particles = make_particles(scene, n_particles, jitter, seed)
     dx = particles.mean_spacing
@@ -288,6 +375,48 @@ class Result:
         )
 
 
+def check_steady_tol(steady_tol) -> None:
+    """``None`` (no steady-state stop) or a positive, finite residual tolerance: ``inf`` would
+    call the initial state steady, ``0`` or less can never be reached."""
+    if steady_tol is None:
+        return
+    value = _as_float("steady_tol", steady_tol)
+    if not (math.isfinite(value) and value > 0):
+        raise JaxsphError(f"steady_tol must be positive and finite, got {steady_tol!r}")
+
+
+def check_save_every(save_every, t_final, n: int) -> None:
+    """``None`` (no frames) or a positive, finite interval giving at most :data:`MAX_FRAMES`
+    frames (``floor(t_final / save_every) + 1``) that fit in memory (``2 n`` float64 values
+    per frame, kept twice: the frames and the stacked history)."""
+    if save_every is None:
+        return
+    value = _as_float("save_every", save_every)
+    if not (math.isfinite(value) and value > 0):
+        raise JaxsphError(f"save_every must be positive and finite (seconds), got {save_every!r}")
+    t_final = float(t_final)
+    if not (math.isfinite(t_final) and t_final > 0):
+        return  # the solver refuses such a final time
+    count = t_final / value  # inf for a subnormal interval
+    frames = math.floor(count) + 1 if math.isfinite(count) else math.inf
+    frame_bytes = 2 * 2 * 8 * n
+    if frames > MAX_FRAMES:
+        raise JaxsphError(f"save_every = {save_every!r} asks for {frames:.3g} frames up to t = "
+                          f"{t_final:g}, more than {MAX_FRAMES}: use save_every >= "
+                          f"{t_final / (MAX_FRAMES - 1):.3g}")
+    if frames * frame_bytes > physical_memory():
+        raise JaxsphError(f"save_every = {save_every!r}: {frames} frames of {n} particles need "
+                          f"{frames * frame_bytes / 2**30:.3g} GiB, this machine has "
+                          f"{physical_memory() / 2**30:.3g} GiB")
+
+
+def _as_float(name: str, value) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise JaxsphError(f"{name} must be a number, got {value!r}") from None
+
+
 def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DEFAULT_CFL,
         dt=None, steady_tol=None, save_every=None, progress=False, chunk_steps=2000,
         max_dt=None) -> Result:
@@ -301,7 +430,9 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
             steady_tol = scene.steady_tol
     if max_dt is None:
         max_dt = scene.max_dt
-    check_state(problem.state0)
+    check_steady_tol(steady_tol)
+    check_save_every(save_every, t_final, problem.model.n)
+    check_state(problem.state0, problem.model.n, problem.model.dtype)
     compile_start = time.perf_counter()
     warm_up(problem.model, problem.state0, problem.params, integrator=integrator, dt=dt)
     compile_time = time.perf_counter() - compile_start

@@ -30,11 +30,32 @@ beyond the domain from the scene (DESIGN section 5).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import jax.numpy as jnp
 
 from ._errors import JaxsphError
+
+
+def _finite(name: str, field: str, value) -> float:
+    """``value`` as a finite float, or a one-line error naming the boundary and its field."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise JaxsphError(f"{name} {field} must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise JaxsphError(f"{name} {field} must be finite, got {value!r}")
+    return number
+
+
+def _positive_depth(name: str, value) -> float:
+    """An imposed depth: finite and positive (a ghost of depth 0 is a dry bed, which imposes
+    nothing: leave the depth out instead)."""
+    depth = _finite(name, "depth", value)
+    if not depth > 0:
+        raise JaxsphError(f"{name} depth must be positive, got {value!r}")
+    return depth
 
 
 def _supercritical(h, q, g):
@@ -86,6 +107,11 @@ class Inflow:
     name = "inflow"
     uses_scene_topography = True
 
+    def __post_init__(self):
+        object.__setattr__(self, "discharge", _finite("inflow", "discharge", self.discharge))
+        if self.depth is not None:
+            object.__setattr__(self, "depth", _positive_depth("inflow", self.depth))
+
     def ghost(self, h_src, q_src, h_edge, q_edge, g):
         h = h_src if self.depth is None else jnp.full_like(h_src, self.depth)
         return h, jnp.full_like(q_src, self.discharge)
@@ -102,6 +128,9 @@ class Outflow:
     depth: float
     name = "outflow"
     uses_scene_topography = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "depth", _positive_depth("outflow", self.depth))
 
     def ghost(self, h_src, q_src, h_edge, q_edge, g):
         free = _supercritical(h_edge, q_edge, g)
@@ -126,5 +155,7 @@ def check_pair(left, right) -> None:
             raise JaxsphError(
                 f"unknown boundary condition {bc!r}; use one of: {', '.join(BOUNDARIES)}"
             )
-        if isinstance(bc, (Outflow, Inflow)) and bc.depth is not None and not bc.depth >= 0:
-            raise JaxsphError(f"{bc.name} depth must be non-negative, got {bc.depth}")
+        if isinstance(bc, Inflow):
+            _finite("inflow", "discharge", bc.discharge)
+        if isinstance(bc, (Outflow, Inflow)) and bc.depth is not None:
+            _positive_depth(bc.name, bc.depth)

@@ -7,6 +7,8 @@ one line ``jaxsph: error: ...`` and exits with status 2; no traceback.
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -77,8 +79,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--max-dt", type=float, default=None,
                      help="cap on the CFL step in seconds (default: the scene's, if any)")
     run.add_argument("--save-every", type=float, default=None, help="keep frames every S seconds")
-    run.add_argument("--out", default=None, help="write x, h, q, Z, t to FILE.npz")
-    run.add_argument("--plot", default=None, help="write a profile plot to FILE.png")
+    run.add_argument("--out", default=None,
+                     help="write x, h, q, Z, t to FILE.npz (.npz is appended when missing; an "
+                          "existing folder gets SCENE-SCHEME.npz inside it)")
+    run.add_argument("--plot", default=None,
+                     help="write a profile plot to FILE (format from the extension, .png when "
+                          "there is none; an existing folder gets SCENE-SCHEME.png inside it)")
     run.add_argument("--dtype", default="float64")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -89,20 +95,55 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _check_writable(path) -> None:
-    """Fail before a long run, not after it, when an output folder does not exist."""
-    if path is not None:
-        folder = Path(path).resolve().parent
-        if not folder.is_dir():
-            raise JaxsphError(f"output folder {str(folder)!r} does not exist")
+def _plot_formats() -> set[str]:
+    from matplotlib.figure import Figure
+
+    return set(Figure().canvas.get_supported_filetypes())
+
+
+def _output_file(option: str, path: str | None, stem: str, suffix: str) -> Path | None:
+    """The file ``--out``/``--plot`` will actually write, checked before the run.
+
+    An existing folder gets ``stem + suffix`` inside it; a name without the suffix gets it
+    appended (``.npz`` always, as ``np.savez`` does; a plot keeps any extension matplotlib can
+    write, else gets ``.png``). Refused: an empty path, a missing or unwritable folder, an
+    existing file that cannot be overwritten, a plot format matplotlib cannot write.
+    """
+    if path is None:
+        return None
+    if not path.strip():
+        raise JaxsphError(f"{option}: empty file name")
+    file = Path(path)
+    if file.is_dir():
+        file = file / (stem + suffix)
+    if suffix == ".npz" and not file.name.endswith(".npz"):
+        file = file.with_name(file.name + ".npz")
+    if suffix == ".png":
+        if not file.suffix:
+            file = file.with_name(file.name + ".png")
+        formats = _plot_formats()
+        if file.suffix[1:].lower() not in formats:
+            raise JaxsphError(f"{option}: cannot write a {file.suffix!r} plot; use one of: "
+                              f"{', '.join(sorted('.' + f for f in formats))}")
+    folder = file.resolve().parent
+    if not folder.is_dir():
+        raise JaxsphError(f"{option}: output folder {str(folder)!r} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise JaxsphError(f"{option}: output folder {str(folder)!r} is not writable")
+    if file.is_dir() or (file.exists() and not os.access(file, os.W_OK)):
+        raise JaxsphError(f"{option}: cannot overwrite {str(file)!r}")
+    return file
 
 
 def _run(args) -> None:
     from .api import simulate
+    from .scenes import get_scene
 
-    _check_writable(args.out)
-    _check_writable(args.plot)
-    r = simulate(args.scene, args.particles, scheme=args.scheme, integrator=args.integrator,
+    scene = get_scene(args.scene)
+    stem = re.sub(r"[^\w.-]", "_", f"{scene.name}-{args.scheme}")
+    out = _output_file("--out", args.out, stem, ".npz")
+    plot = _output_file("--plot", args.plot, stem, ".png")
+    r = simulate(scene, args.particles, scheme=args.scheme, integrator=args.integrator,
                  kernel=args.kernel, ratio=args.ratio, jitter=args.jitter, seed=args.seed,
                  t_final=args.t_final, cfl=args.cfl, flux=args.flux, steady_tol=args.steady_tol,
                  save_every=args.save_every, progress=not args.quiet, dtype=args.dtype,
@@ -118,14 +159,14 @@ def _run(args) -> None:
           f"{r.steps} steps, {r.wall_time:.2f} s (+{r.compile_time:.2f} s compile){status}")
     if r.exact() is not None:
         print(f"L1 error of h against the exact solution: {r.l1_error():.4e}")
-    if args.out:
-        r.save_npz(args.out)
-        print(f"wrote {args.out}")
-    if args.plot:
+    if out is not None:
+        r.save_npz(out)
+        print(f"wrote {out}")
+    if plot is not None:
         from .plotting import plot_profile
 
-        plot_profile(r, args.plot)
-        print(f"wrote {args.plot}")
+        plot_profile(r, str(plot))
+        print(f"wrote {plot}")
 
 
 def main(argv=None) -> int:
@@ -143,6 +184,7 @@ def main(argv=None) -> int:
             if args.particles < 20:
                 raise JaxsphError(f"demo needs at least 20 particles, got {args.particles}")
             demo(args.out, args.particles, progress=not args.quiet)
+        sys.stdout.flush()  # inside the try: a reader that left (| head) raises here, not at exit
     except JaxsphError as err:
         print(f"jaxsph: error: {err}", file=sys.stderr)
         return 2

@@ -266,6 +266,13 @@ def make_model(
     )
     ghosts = (("left", left, nb.left_ghost_x, z_ghost[0]), ("right", right, nb.right_ghost_x, z_ghost[1]))
     for side, bc, x, z in ghosts:
+        if bc.uses_scene_topography and not np.all(np.isfinite(z)):
+            i = int(np.argmin(np.isfinite(z)))
+            raise JaxsphError(
+                f"the scene's topography is not finite at the {side} ghost particles, x in "
+                f"[{np.min(x):.6g}, {np.max(x):.6g}] (Z({x[i]:.6g}) = {z[i]}); open boundaries "
+                "read the topography beyond the domain: define it there"
+            )
         if bc.uses_scene_topography and not scheme.datum_free and not np.all(z >= 0):
             raise JaxsphError(
                 f"the scene's topography is negative (min {np.min(z):.3e}) at the {side} ghost "

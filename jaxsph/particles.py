@@ -41,6 +41,15 @@ class ParticleSet:
     spacing: float | None = None
     jitter: float = 0.0
 
+    def __post_init__(self):
+        domain = _check_domain(self.domain)
+        x = check_positions(self.x, domain)
+        w = check_weights(self.w, x.size, domain)
+        check_coverage(x, domain)
+        object.__setattr__(self, "domain", domain)
+        object.__setattr__(self, "x", x)
+        object.__setattr__(self, "w", w)
+
     @property
     def n(self) -> int:
         return int(self.x.size)
@@ -55,8 +64,13 @@ class ParticleSet:
         return self.length / self.n
 
 
-def _check_count(n: int) -> int:
-    if isinstance(n, bool) or int(n) != n:
+def check_count(n) -> int:
+    """A particle count: an integer (or an integral float) of at least 2."""
+    try:
+        integral = not isinstance(n, bool) and int(n) == n
+    except (TypeError, ValueError, OverflowError):
+        integral = False
+    if not integral:
         raise JaxsphError(f"number of particles must be an integer, got {n!r}")
     n = int(n)
     if n < 2:
@@ -102,9 +116,57 @@ def check_positions(x, domain) -> np.ndarray:
     return x
 
 
+def check_weights(w, n: int, domain) -> np.ndarray:
+    """Validate quadrature weights: one per particle, finite, positive, summing to ``b - a``.
+
+    The sum is checked to ``1e-9 (b - a)``: Voronoi lengths and the lattice's ``dx`` sum to the
+    length up to rounding (a few ulps times ``log2 N`` for NumPy's pairwise sum), so anything
+    further off is a set of weights for another interval.
+    """
+    w = np.asarray(w, dtype=np.float64)
+    if w.shape != (n,):
+        raise JaxsphError(f"particle weights must have one value per particle ({n}), got shape {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise JaxsphError("particle weights contain NaN or infinity")
+    if np.any(w <= 0):
+        i = int(np.argmin(w))
+        raise JaxsphError(f"particle weights must be positive (they are lengths), got w[{i}] = {float(w[i])!r}")
+    length = domain[1] - domain[0]
+    total = float(np.sum(w))
+    if abs(total - length) > 1e-9 * length:
+        raise JaxsphError(f"particle weights must sum to the domain length {length!r}, got {total!r}")
+    return w
+
+
+def check_coverage(x: np.ndarray, domain) -> None:
+    """Refuse a set that leaves an end of its domain uncovered.
+
+    The gap between an end and the nearest particle may be at most the widest of the mean
+    spacing ``(b - a) / N`` and the gaps between particles: the lattice leaves ``dx / 2``, a
+    jittered set less than ``dx``; a wider gap means the particles were placed for a smaller
+    interval (the ghosts mirrored there would then lie far from the boundary).
+    """
+    a, b = domain
+    allowed = max((b - a) / x.size, float(np.max(np.diff(x))))
+    for side, gap in (("left", x[0] - a), ("right", b - x[-1])):
+        if gap > allowed:
+            raise JaxsphError(
+                f"particles leave the {side} end of the domain ({a!r}, {b!r}) uncovered: a gap "
+                f"of {gap:.6g} to x = {float(x[0] if side == 'left' else x[-1])!r}, more than the "
+                f"largest spacing {allowed:.6g}"
+            )
+
+
+def check_seed(seed) -> int:
+    """A seed for ``numpy.random.default_rng``: a non-negative integer."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise JaxsphError(f"seed must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
 def lattice(n: int, domain=(0.0, 1.0)) -> ParticleSet:
     """Uniform lattice of ``n`` cell-centred particles with weights ``dx``."""
-    n = _check_count(n)
+    n = check_count(n)
     a, b = _check_domain(domain)
     dx = (b - a) / n
     x = a + (np.arange(n) + 0.5) * dx
@@ -117,7 +179,7 @@ def jittered(n: int, domain=(0.0, 1.0), jitter: float = 0.4, seed: int = 0) -> P
     ``jitter`` must lie in ``[0, 0.5)`` so that the particles stay sorted, distinct and inside
     the domain. ``jitter = 0`` returns the lattice itself.
     """
-    n = _check_count(n)
+    n = check_count(n)
     a, b = _check_domain(domain)
     jitter = float(jitter)
     if not np.isfinite(jitter) or jitter < 0:
@@ -128,6 +190,7 @@ def jittered(n: int, domain=(0.0, 1.0), jitter: float = 0.4, seed: int = 0) -> P
         )
     if jitter == 0:
         return lattice(n, (a, b))
+    seed = check_seed(seed)
     dx = (b - a) / n
     rng = np.random.default_rng(seed)
     x = a + (np.arange(n) + 0.5 + rng.uniform(-jitter, jitter, size=n)) * dx

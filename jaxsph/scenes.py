@@ -119,6 +119,12 @@ class Scene:
             raise JaxsphError(f"scene {self.name!r}: domain must be (a, b) with a < b, got {self.domain}")
         if not (t_final > 0 and np.isfinite(t_final)):
             raise JaxsphError(f"scene {self.name!r}: t_final must be positive and finite, got {self.t_final}")
+        try:
+            steady_tol = float(self.steady_tol)
+        except (TypeError, ValueError):
+            steady_tol = float("nan")
+        if not (steady_tol > 0 and np.isfinite(steady_tol)):
+            raise JaxsphError(f"scene {self.name!r}: steady_tol must be positive and finite, got {self.steady_tol!r}")
         for name in ("topography", "initial"):
             if not callable(getattr(self, name)):
                 raise JaxsphError(f"scene {self.name!r}: {name} must be a function")
