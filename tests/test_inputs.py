@@ -156,7 +156,7 @@ def test_list_piped_into_head_is_quiet():
 # -- Python API ---------------------------------------------------------------------------------
 
 def test_memory_estimate_is_checked_in_setup():
-    n = int(physical_memory() // 100) + 1  # > 100 B per particle: more than the machine holds
+    n = 10**15  # more than any machine holds at any estimate; without the check NumPy fails fast
     with pytest.raises(JaxsphError, match=f"{n} particles do not fit in memory"):
         jaxsph.setup("dam-stoker", n)
 
