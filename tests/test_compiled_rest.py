@@ -1,0 +1,104 @@
+"""Lake at rest inside the compiled loops: every exact scheme x every integrator stays bit for bit.
+
+Eager stepping runs one XLA operation at a time; inside ``jit`` (``lax.scan`` of
+``Problem.rollout``, ``lax.while_loop`` of ``jaxsph.run``) XLA fuses the step and contracts
+``a * b + c`` into fused multiply-adds, which rounds differently. A pair term written as
+``F^q + g/2 (h_i^2 - h*_i^2) - g h_i^2/2`` cancels exactly when every product is rounded, but
+not when one of them is fused (the pre-40278f0 ``hydrostatic`` scheme left max|q| ~ 1e-17 to
+1e-15 this way with SSP-RK2). The pair terms are written so that a state at rest gives exact
+zeros however the products are contracted (:func:`jaxsph.schemes._pair_terms`); these tests
+run the compiled programs themselves.
+
+Lakes: ``lake-emerged`` (dry crest, wet/dry pairs) and a lake over a 1 m cliff (a bed step of
+one metre inside the lake), on the lattice and with 40 % jitter. Exactness: ``q == 0`` and
+``h`` equal to the initial depth bit for bit at every particle (so ``H = h + Z`` is unchanged
+bit for bit where wet, and the dry bed stays dry).
+"""
+
+import dataclasses
+import functools
+
+import jax
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph.scenes import exact_rest_depth
+
+EXACT_SCHEMES = ["wb", "hydrostatic", "fv", "hydrodynamic"]
+INTEGRATORS = ["euler", "ssprk2", "ssprk3"]
+N = 200
+STEPS = 200
+SEED = 0
+CLIFF_LEVEL = 1.25
+
+
+def cliff(x):
+    """A 1 m cliff at ``x = 12.5``: bed 0 to the left, 1 m to the right."""
+    return np.where(np.asarray(x, dtype=np.float64) < 12.5, 0.0, 1.0)
+
+
+def still_over_cliff(x, Z, dtype=np.float64):
+    return exact_rest_depth(Z, CLIFF_LEVEL, dtype), np.zeros_like(np.asarray(Z, dtype=dtype))
+
+
+CLIFF = jaxsph.Scene("lake-cliff", "lake at rest over a 1 m cliff, H = 1.25", (0.0, 25.0), cliff,
+                     still_over_cliff, jaxsph.Wall(), jaxsph.Wall(), "rest", 1.0,
+                     notes={"level": CLIFF_LEVEL})
+@functools.lru_cache(maxsize=None)
+def lakes(scheme, jitter):
+    """Both lakes on one particle set, sharing one model and so one compiled program per driver
+    and integrator (walls mirror the bed, so nothing in the model depends on the scene's
+    topography; only the state and ``Params.topography`` differ)."""
+    emerged = jaxsph.setup("lake-emerged", N, scheme=scheme, jitter=jitter, seed=SEED)
+    cliff = jaxsph.setup(CLIFF, N, scheme=scheme, jitter=jitter, seed=SEED)
+    assert np.array_equal(cliff.x, emerged.x)
+    return {"lake-emerged": emerged, "lake-cliff": dataclasses.replace(cliff, model=emerged.model)}
+
+
+def rest_errors(p, h, q, where):
+    """``[]`` if ``q == 0`` and ``h == h0`` bit for bit, else one line naming the miss."""
+    h0 = np.asarray(p.state0.h)
+    if np.all(q == 0.0) and np.array_equal(h, h0):
+        return []
+    return [f"{where}: max|q| = {np.max(np.abs(q)):.3e}, max|h - h0| = {np.max(np.abs(h - h0)):.3e}"]
+
+
+def test_the_lakes_start_exactly_at_rest():
+    for lake, p in lakes("wb", 0.4).items():
+        h, z = np.asarray(p.state0.h), np.asarray(p.params.topography)
+        level = p.scene.notes["level"]
+        wet = h > 0
+        assert np.all(h[wet] + z[wet] == level) and np.all(z[~wet] >= level), lake
+        assert np.all(np.asarray(p.state0.q) == 0.0), lake
+    assert (np.asarray(lakes("wb", 0.4)["lake-emerged"].state0.h) == 0).any()  # a dry crest
+    z = np.asarray(lakes("wb", 0.4)["lake-cliff"].params.topography)
+    assert z.min() == 0.0 and z.max() == 1.0  # both sides of the cliff are under water
+
+
+@pytest.mark.parametrize("jitter", [0.0, 0.4])
+@pytest.mark.parametrize("scheme", EXACT_SCHEMES)
+def test_rollout_under_jit_stays_bit_for_bit_at_rest(scheme, jitter):
+    """``Problem.rollout`` (a ``lax.scan``) under ``jit``, one program per integrator (as a user
+    compiles it; a program holding all three fuses differently)."""
+    problems = lakes(scheme, jitter)
+    misses = []
+    for name in INTEGRATORS:
+        rollout = jax.jit(lambda state, params: problems["lake-emerged"].rollout(
+            STEPS, state, params, integrator=name).state)
+        for lake, p in problems.items():
+            out = rollout(p.state0, p.params)
+            misses += rest_errors(p, np.asarray(out.h), np.asarray(out.q), f"{lake}, rollout, {name}")
+    assert not misses, "; ".join(misses)
+
+
+@pytest.mark.parametrize("scheme", EXACT_SCHEMES)
+def test_forward_driver_stays_bit_for_bit_at_rest(scheme):
+    """``jaxsph.run`` (the forward ``lax.while_loop`` driver) to ``t = 2`` s, 40 % jitter."""
+    misses = []
+    for lake, p in lakes(scheme, 0.4).items():
+        for name in INTEGRATORS:
+            out = jaxsph.run(p, integrator=name, t_final=2.0)
+            assert out.steps >= 10
+            misses += rest_errors(p, out.h, out.q, f"{lake}, run, {name}")
+    assert not misses, "; ".join(misses)
