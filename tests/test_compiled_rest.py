@@ -1,13 +1,14 @@
 """Lake at rest inside the compiled loops: every exact scheme x every integrator stays bit for bit.
 
-Eager stepping runs one XLA operation at a time; inside ``jit`` (``lax.scan`` of
-``Problem.rollout``, ``lax.while_loop`` of ``jaxsph.run``) XLA fuses the step and contracts
-``a * b + c`` into fused multiply-adds, which rounds differently. A pair term written as
-``F^q + g/2 (h_i^2 - h*_i^2) - g h_i^2/2`` cancels exactly when every product is rounded, but
-not when one of them is fused (the pre-40278f0 ``hydrostatic`` scheme left max|q| ~ 1e-17 to
-1e-15 this way with SSP-RK2). The pair terms are written so that a state at rest gives exact
-zeros however the products are contracted (:func:`jaxsph.schemes._pair_terms`); these tests
-run the compiled programs themselves.
+Eager stepping runs one XLA operation at a time and rounds every product; inside ``jit``
+(``lax.scan`` of ``Problem.rollout``, ``lax.while_loop`` of ``jaxsph.run``) XLA fuses the step,
+and its CPU backend contracts ``a * b + c`` into fused multiply-adds. A momentum pair term
+written as ``F^q - P(h_i)`` then subtracts a rounded ``P`` from a flux whose ``P`` was fused into
+``q u + P``, leaving the product's rounding error: before 40278f0 ``hydrostatic`` reached
+max|q| = 2.4e-17 (lake-emerged) and 1.2e-15 (the cliff) here with SSP-RK2/3 (these tests fail
+there). The pair terms are now written so that a state at rest gives exact zeros however the
+products are contracted (:func:`jaxsph.schemes._pair_terms`); these tests run the compiled
+programs themselves, one per integrator as a user compiles them (fusion depends on the program).
 
 Lakes: ``lake-emerged`` (dry crest, wet/dry pairs) and a lake over a 1 m cliff (a bed step of
 one metre inside the lake), on the lattice and with 40 % jitter. Exactness: ``q == 0`` and
