@@ -77,7 +77,7 @@ def test_the_lakes_start_exactly_at_rest():
     assert z.min() == 0.0 and z.max() == 1.0  # both sides of the cliff are under water
 
 
-@pytest.mark.parametrize("jitter", [0.0, 0.4])
+@pytest.mark.parametrize("jitter", [0.4])  # the lattice is covered by test_lake_at_rest.py
 @pytest.mark.parametrize("scheme", EXACT_SCHEMES)
 def test_rollout_under_jit_stays_bit_for_bit_at_rest(scheme, jitter):
     """``Problem.rollout`` (a ``lax.scan``) under ``jit``, one program per integrator (as a user
@@ -95,10 +95,12 @@ def test_rollout_under_jit_stays_bit_for_bit_at_rest(scheme, jitter):
 
 @pytest.mark.parametrize("scheme", EXACT_SCHEMES)
 def test_forward_driver_stays_bit_for_bit_at_rest(scheme):
-    """``jaxsph.run`` (the forward ``lax.while_loop`` driver) to ``t = 2`` s, 40 % jitter."""
+    """``jaxsph.run`` (the forward ``lax.while_loop`` driver) to ``t = 2`` s, 40 % jitter, with
+    the three-stage integrator (the costliest program to compile; Euler's driver is covered by
+    the lake-at-rest tests)."""
     misses = []
     for lake, p in lakes(scheme, 0.4).items():
-        for name in INTEGRATORS:
+        for name in ["ssprk3"]:
             out = jaxsph.run(p, integrator=name, t_final=2.0)
             assert out.steps >= 10
             misses += rest_errors(p, out.h, out.q, f"{lake}, run, {name}")
