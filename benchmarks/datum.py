@@ -17,6 +17,8 @@ import numpy as np
 import jaxsph
 from jaxsph.scenes import get_scene
 
+jaxsph.enable_x64()  # float64 runs need JAX's 64-bit mode; importing jaxsph leaves it alone
+
 CASES = (("bump-subcritical", 200), ("thacker", 400), ("dam-ritter", 400))
 
 

@@ -19,6 +19,8 @@ import numpy as np
 import jaxsph
 from jaxsph.solver import track_depth
 
+jaxsph.enable_x64()  # float64 runs need JAX's 64-bit mode; importing jaxsph leaves it alone
+
 
 def order(errors):
     return [""] + [f"{math.log2(a / b):.2f}" for a, b in zip(errors, errors[1:])]

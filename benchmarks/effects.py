@@ -24,6 +24,8 @@ import numpy as np
 
 import jaxsph
 
+jaxsph.enable_x64()  # float64 runs need JAX's 64-bit mode; importing jaxsph leaves it alone
+
 VARIANTS = {
     "none": (),
     "manning": (jaxsph.Manning(0.033),),

@@ -17,6 +17,8 @@ import numpy as np
 import jaxsph
 from jaxsph.scenes import get_scene
 
+jaxsph.enable_x64()  # float64 runs need JAX's 64-bit mode; importing jaxsph leaves it alone
+
 
 def beyond_shore(result) -> float:
     """Largest depth more than two spacings outside the exact wet interval (0 if none)."""

@@ -27,6 +27,8 @@ import numpy as np
 import jaxsph
 from jaxsph.model import State
 
+jaxsph.enable_x64()  # float64 runs need JAX's 64-bit mode; importing jaxsph leaves it alone
+
 BUMPS = ("bump-subcritical", "bump-supercritical", "bump-transcritical", "bump-shock")
 TIGHT = ("bump-subcritical", "bump-supercritical")
 

@@ -20,6 +20,8 @@ import numpy as np
 
 import jaxsph
 
+jaxsph.enable_x64()  # float64 runs need JAX's 64-bit mode; importing jaxsph leaves it alone
+
 
 def measure(scheme: str, n: int, steps: int, repeats: int = 3):
     problem = jaxsph.setup("dam-stoker", n, scheme=scheme, ratio=1.3)

@@ -129,6 +129,9 @@ def _run(args) -> None:
 
 
 def main(argv=None) -> int:
+    from . import enable_x64
+
+    enable_x64()  # the program's own global setting: float64 runs need JAX's x64 mode
     try:
         args = _parser().parse_args(argv)
         if args.command is None:

@@ -65,13 +65,34 @@ class Frozen(NamedTuple):
 DTYPES = {"float64": jnp.float64, "float32": jnp.float32}
 
 
+def enable_x64() -> None:
+    """Switch JAX to 64-bit floats (``jax_enable_x64``), which float64 problems need.
+
+    A global JAX setting: importing jaxsph leaves it alone, so a program calls this (or
+    ``jax.config.update("jax_enable_x64", True)``) once, before building problems.
+    """
+    jax.config.update("jax_enable_x64", True)
+
+
+def check_x64(dtype) -> None:
+    """Refuse float64 while JAX's x64 switch is off: JAX would silently compute in float32."""
+    if dtype == jnp.float64 and not jax.config.read("jax_enable_x64"):
+        raise JaxsphError('float64 needs JAX\'s 64-bit mode, which is off: call jaxsph.enable_x64() '
+                          '(or jax.config.update("jax_enable_x64", True)) first, or pass dtype="float32"')
+
+
 def get_dtype(name):
+    """The JAX dtype named ``name`` ("float64" or "float32", or the dtype itself); float64 only
+    while x64 is on (:func:`check_x64`)."""
     if name in DTYPES.values():
-        return name
-    try:
-        return DTYPES[str(name)]
-    except KeyError:
-        raise JaxsphError(f"unknown dtype {name!r}; choose float64 or float32") from None
+        dtype = name
+    else:
+        try:
+            dtype = DTYPES[str(name)]
+        except KeyError:
+            raise JaxsphError(f"unknown dtype {name!r}; choose float64 or float32") from None
+    check_x64(dtype)
+    return dtype
 
 
 @dataclass(frozen=True, eq=False)

@@ -26,6 +26,7 @@ A user's own scene is a :class:`Scene` value; the callbacks are
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -312,17 +313,20 @@ def _rain_plane():
                  effects=(Rain(rate), Manning(n)), gauges=(50.0, 100.0), max_dt=1.0)
 
 
-def _shock_solution():
-    q, h_out = 0.18, 0.33
-    x_s = exact.shock_position(bump, q, h_out, G, 10.0, 0.2, 25.0)
-
-    def solution(x, Z, t):
-        return exact.bump_shock(x, Z, q, h_out, G, 10.0, 0.2, x_s)
-
-    return solution, x_s
+_SHOCK_Q, _SHOCK_H_OUT = 0.18, 0.33
 
 
-_SHOCK, _X_SHOCK = _shock_solution()
+@functools.cache
+def shock_position() -> float:
+    """Position of bump-shock's hydraulic jump (Rankine-Hugoniot between the supercritical and
+    the subcritical Bernoulli branch, :func:`jaxsph.exact.shock_position`); solved on first
+    use and kept, so that importing jaxsph solves nothing."""
+    return exact.shock_position(bump, _SHOCK_Q, _SHOCK_H_OUT, G, 10.0, 0.2, 25.0)
+
+
+def _shock_solution(x, Z, t):
+    return exact.bump_shock(x, Z, _SHOCK_Q, _SHOCK_H_OUT, G, 10.0, 0.2, shock_position())
+
 
 SCENES = {
     s.name: s
@@ -339,8 +343,8 @@ SCENES = {
             "steady transcritical flow over the bump, q = 1.53, h_out = 0.66 while subcritical",
             1.53, 0.66, lambda x, Z, t: exact.bump_transcritical(x, Z, 1.53, G, 10.0, 0.2)),
         _bump_steady(
-            "bump-shock", f"transcritical flow with a hydraulic jump at x = {_X_SHOCK:.3f}, "
-            "q = 0.18, h_out = 0.33", 0.18, 0.33, _SHOCK),
+            "bump-shock", "transcritical flow with a hydraulic jump downstream of the crest, "
+            "q = 0.18, h_out = 0.33", _SHOCK_Q, _SHOCK_H_OUT, _shock_solution),
         _dam("dam-stoker", "wet dam break (Stoker), h = 0.005 | 0.001, t = 6", 0.005, 0.001),
         _dam("dam-ritter", "dry dam break (Ritter), h = 0.005 | 0, t = 6", 0.005, 0.0),
         _dam("dam-stoker-manning", "Stoker's dam break with Manning friction n = 0.01 (no exact "

@@ -1,10 +1,13 @@
-"""Shared test set-up: float64 everywhere (importing jaxsph enables it) and helpers."""
+"""Shared test set-up: float64 everywhere (the tests switch JAX's x64 mode on; importing jaxsph
+does not) and helpers."""
 
 import jax
 import numpy as np
 import pytest
 
-import jaxsph  # noqa: F401  (enables jax_enable_x64)
+import jaxsph
+
+jaxsph.enable_x64()
 
 EPS = float(np.finfo(np.float64).eps)
 
