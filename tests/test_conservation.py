@@ -1,4 +1,5 @@
-"""Mass conservation with walls, and depth positivity on wet/dry problems.
+"""Mass conservation with walls, and depth positivity on wet/dry problems (the smallest depth
+over every step, which ``integrate`` does not check).
 
 The scheme sums are antisymmetric pair by pair and wall ghosts are exact mirror images, so the
 total mass ``sum_i w_i h_i`` changes only by round-off. Tolerance: ``1e-12`` relative
@@ -10,6 +11,7 @@ import pytest
 
 import jaxsph
 from jaxsph.schemes import SCHEMES
+from jaxsph.solver import track_depth
 
 
 def mass(result):
@@ -32,15 +34,21 @@ def test_mass_conserved_with_walls(scheme, scene, jitter):
 @pytest.mark.parametrize("scene", ["dam-ritter", "lake-emerged"])
 @pytest.mark.parametrize("jitter", [0.0, 0.4])
 def test_depth_stays_non_negative_and_finite(scheme, scene, jitter):
-    r = jaxsph.simulate(scene, 150, scheme=scheme, jitter=jitter, seed=5, t_final=10.0)
-    assert np.all(np.isfinite(r.h)) and np.all(np.isfinite(r.q))
-    assert r.h.min() >= 0.0
+    """``min h`` over every step (``track_depth``), not only where ``integrate`` already
+    refuses a negative depth (at the end of its chunks)."""
+    p = jaxsph.setup(scene, 150, scheme=scheme, jitter=jitter, seed=5)
+    s, t, steps, h_min = track_depth(p.model, p.state0, p.params, 10.0)
+    assert float(t) == 10.0 and int(steps) > 10
+    assert np.all(np.isfinite(np.asarray(s.h))) and np.all(np.isfinite(np.asarray(s.q)))
+    assert float(h_min) >= 0.0
 
 
 @pytest.mark.parametrize("integrator", ["ssprk2", "ssprk3"])
 def test_ritter_positive_with_runge_kutta(integrator):
-    r = jaxsph.simulate("dam-ritter", 200, integrator=integrator, jitter=0.4)
-    assert np.all(np.isfinite(r.h)) and r.h.min() >= 0.0
+    p = jaxsph.setup("dam-ritter", 200, jitter=0.4)
+    s, t, steps, h_min = track_depth(p.model, p.state0, p.params, p.scene.t_final, integrator=integrator)
+    h = np.asarray(s.h)
+    assert np.all(np.isfinite(h)) and float(h_min) >= 0.0
     # ahead of the exact front x0 + 2 c t only a numerical precursor film remains
     front = 5.0 + 2 * np.sqrt(9.81 * 0.005) * 6.0
-    assert np.max(r.h[r.x > front + 0.5]) < 1e-6 * 0.005
+    assert np.max(h[p.x > front + 0.5]) < 1e-6 * 0.005

@@ -13,6 +13,7 @@ import pytest
 
 import jaxsph
 from jaxsph import exact
+from jaxsph.solver import track_depth
 from jaxsph.schemes import (CRITICAL_BAND, CRITICAL_RAMP, _hydrodynamic_pair, fields, has_steady_root,
                             steady_candidates, steady_depth_change)
 from conftest import EPS, run_steps
@@ -181,7 +182,9 @@ def test_dam_breaks_as_accurate_as_hydrostatic(scene):
     hydro = jaxsph.simulate(scene, 200, scheme="hydrodynamic")
     static = jaxsph.simulate(scene, 200, scheme="hydrostatic")
     assert hydro.l1_error() <= 1.2 * static.l1_error()
-    assert hydro.h.min() >= 0.0
+    p = jaxsph.setup(scene, 200, scheme="hydrodynamic")
+    # the smallest depth after every step (run/integrate already refuse a negative final one)
+    assert float(track_depth(p.model, p.state0, p.params, p.scene.t_final).min_depth) >= 0.0
     m0 = float(np.sum(hydro.w * np.asarray(jaxsph.setup(scene, 200).state0.h)))
     assert abs(float(np.sum(hydro.w * hydro.h)) - m0) <= 1e-12 * m0
 

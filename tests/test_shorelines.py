@@ -11,6 +11,7 @@ import pytest
 
 import jaxsph
 from jaxsph.scenes import get_scene
+from jaxsph.solver import track_depth
 
 PERIOD = get_scene("thacker").notes["period"]
 
@@ -43,6 +44,8 @@ def test_thacker_no_films_beyond_the_shore_after_one_period(runs):
 
 def test_thacker_five_periods_positive_and_mass_exact():
     r = jaxsph.simulate("thacker", 400, t_final=5 * PERIOD, save_every=PERIOD)
-    assert r.history_h.min() >= 0.0 and r.h.min() >= 0.0
+    p = jaxsph.setup("thacker", 400)
+    # the smallest depth after every step (the frames of a run are all checked by integrate)
+    assert float(track_depth(p.model, p.state0, p.params, 5 * PERIOD).min_depth) >= 0.0
     masses = r.history_h @ r.w
     assert np.max(np.abs(masses - masses[0])) <= 1e-12 * masses[0]
