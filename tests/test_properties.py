@@ -203,6 +203,14 @@ def _receding_right_of_dry():
     return h, q, np.zeros(N)
 
 
+def _receding_film():
+    """Counterexample found by this test for fv with ssprk3: a film h_13 = 1e-6 m moving left
+    at 1 m/s, dry elsewhere, flat bed."""
+    h, q = np.zeros(N), np.zeros(N)
+    h[13], q[13] = 1e-6, -1e-6
+    return h, q, np.zeros(N)
+
+
 def _film_below_a_step():
     """Counterexample found by this test (shrunk): one film h_7 = 1e-6 m, everything else dry,
     at rest, on a step Z = 0 | 0.25 m between particles 5 and 6."""
@@ -214,7 +222,8 @@ def _film_below_a_step():
 # Known failures (xfail, strict: once mended, the marks must go):
 # * receding: the dry particle beside the receding one gets h = -3e-20 .. -8e-18 m after one
 #   step (round-off, but negative, and integrate refuses any h < 0), with every CFL tried (0.5
-#   to 1), for wb (also with fvpm weights), hydrostatic and hydrodynamic, Euler included.
+#   to 1), for wb (also with fvpm weights), hydrostatic, hydrodynamic and naive (Euler: h_6 =
+#   -4.3e-19 m beside a particle moving left), Euler included.
 # * front: the multi-stage integrators at a wet/dry front (being fixed elsewhere): the film
 #   below a step gives h_6 = -7.6e2 m (poster, ssprk3), -2.8 m (poster, ssprk2), h_7 = -6.8e-4
 #   and -2.2e-3 m (naive, ssprk2 / ssprk3).
@@ -227,6 +236,7 @@ KNOWN_FAILURES = {
     ("wb", "euler", "fvpm"): RECEDING,
     **{(s, i): FRONT for s in ("poster", "naive") for i in ("ssprk2", "ssprk3")},
     **{("fv", i): RECEDING for i in INTEGRATORS},
+    ("naive", "euler"): RECEDING,
 }
 # every scheme with its own weights (kernel gradients for the SPH schemes), and the default
 # scheme with the default weights off the lattice
@@ -255,6 +265,7 @@ def test_one_cfl_step_keeps_depth_non_negative(scheme, integrator, weights):
     @given(state=admissible_states(x), ratio=ratios(), cfl=_unit(0.05, 1.0))
     @example(state=_receding(), ratio=1.0, cfl=0.9)
     @example(state=_receding_right_of_dry(), ratio=1.0, cfl=1.0)
+    @example(state=_receding_film(), ratio=1.0, cfl=0.5)
     @example(state=_film_below_a_step(), ratio=1.0, cfl=1.0)
     def check(state, ratio, cfl):
         h, q, z = state
