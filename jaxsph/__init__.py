@@ -27,6 +27,7 @@ from .particles import ParticleSet, from_positions, jittered, lattice  # noqa: E
 from .scenes import SCENES, Scene, get_scene, load_scene_file  # noqa: E402
 from .schemes import SCHEMES, get_scheme  # noqa: E402
 from .solver import Rollout, integrate, rollout, step  # noqa: E402
+from .stability import stability_study  # noqa: E402
 from .weights import WEIGHTS, FiniteVolumeParticles, KernelGradients, Voronoi, get_weights  # noqa: E402
 
 __version__ = "0.1.0"
@@ -39,5 +40,5 @@ __all__ = [
     "check_params", "check_state", "from_positions", "get_kernel", "get_scene", "get_scheme",
     "get_weights",
     "integrate", "jittered", "lattice", "load_scene_file", "make_model", "rollout", "run",
-    "setup", "simulate", "step", "water_budget",
+    "setup", "simulate", "stability_study", "step", "water_budget",
 ]

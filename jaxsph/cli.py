@@ -1,4 +1,4 @@
-"""Command line: ``jaxsph list``, ``jaxsph run SCENE ...``, ``jaxsph demo``.
+"""Command line: ``jaxsph list``, ``jaxsph run SCENE ...``, ``jaxsph demo``, ``jaxsph study NAME``.
 
 A thin layer over :func:`jaxsph.simulate` and :func:`jaxsph.studies.demo`. Bad input prints
 one line ``jaxsph: error: ...`` and exits with status 2; no traceback.
@@ -54,7 +54,7 @@ def _parser() -> argparse.ArgumentParser:
     from .schemes import DEFAULT_SCHEME
 
     p = _Parser(prog="jaxsph", description="Well-balanced SPH-FV shallow-water solver (JAX).")
-    sub = p.add_subparsers(dest="command", metavar="{list,run,demo}", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="{list,run,demo,study}", parser_class=_Parser)
     sub.add_parser("list", help="list scenes, schemes, kernels, integrators")
 
     run = sub.add_parser("run", help="simulate one scene")
@@ -86,6 +86,15 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="jaxsph-demo", help="output folder (default jaxsph-demo)")
     demo.add_argument("--particles", type=int, default=200)
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    study = sub.add_parser("study", help="run a study (stability: adversarial cases, every scheme "
+                                         "x integrator)")
+    study.add_argument("study", metavar="STUDY", help="which study: stability")
+    study.add_argument("--quick", action="store_true", help="a small version of every case (about a minute)")
+    study.add_argument("--out", default=None, help="write DIR/stability.csv and DIR/stability.md")
+    study.add_argument("--schemes", default=None, help="comma-separated schemes (default: all)")
+    study.add_argument("--integrators", default=None, help="comma-separated integrators (default: all)")
+    study.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
@@ -128,15 +137,41 @@ def _run(args) -> None:
         print(f"wrote {args.plot}")
 
 
+STUDIES = ("stability",)
+
+
+def _study(args) -> int:
+    """``jaxsph study stability``: print the table, write the files, exit 1 if a run failed."""
+    if args.study not in STUDIES:
+        raise JaxsphError(f"unknown study {args.study!r}; choose one of: {', '.join(STUDIES)}")
+    from .stability import CRITERIA, markdown_table, stability_study, summary, write_stability
+
+    if args.out is not None:
+        _check_writable(args.out)
+        if Path(args.out).exists() and not Path(args.out).is_dir():
+            raise JaxsphError(f"--out {args.out!r} exists and is not a folder")
+    rows = stability_study(quick=args.quick, schemes=args.schemes, integrators=args.integrators,
+                           progress=not args.quiet)
+    if not rows:
+        raise JaxsphError("the selection leaves no case to run")
+    print(CRITERIA + "\n\n" + markdown_table(rows) + "\n\n" + summary(rows))
+    if args.out is not None:
+        for path in write_stability(rows, args.out):
+            print(f"wrote {path}")
+    return 0 if all(row.passed for row in rows) else 1
+
+
 def main(argv=None) -> int:
     try:
         args = _parser().parse_args(argv)
         if args.command is None:
-            raise JaxsphError("missing command: use one of list, run, demo (jaxsph -h for help)")
+            raise JaxsphError("missing command: use one of list, run, demo, study (jaxsph -h for help)")
         if args.command == "list":
             print(_listing())
         elif args.command == "run":
             _run(args)
+        elif args.command == "study":
+            return _study(args)
         else:
             from .studies import demo
 

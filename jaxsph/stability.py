@@ -1,0 +1,568 @@
+"""Stability study: adversarial cases run long, every scheme x integrator where it applies.
+
+``jaxsph study stability`` (and :func:`stability_study`) tries hard to break the solver: dry beds
+with a 1e-10 m film, the emerged lake for 100 000 steps, a double rarefaction that dries the middle
+of a channel, dams onto a beach and onto a cliff, a current over a discontinuous step, the
+transcritical flow with a shock for a long time, Thacker's bowl for 10 periods, 45 % jitter, the
+narrowest kernel the neighbourhood allows, CFL 1, and float32 beside float64.
+
+Each run is ONE jitted ``lax.while_loop`` (:func:`tracked_run`) that keeps, over every step, the
+smallest depth ``min_i h_i``, a finite flag (the loop stops at the first non-finite state, whose
+minimum depth is not counted), the step count and, for lakes, the largest
+``max_i |H_i - H_i(0)|`` and ``max_i |q_i|``. A blow-up never raises: it is a row with
+``finite = False`` and ``passed = False``. At the end, on the host in float64::
+
+    mass   M = sum_i w_i h_i
+    energy E = sum_i w_i (q_i^2 / (2 h_i) + g h_i^2 / 2 + g h_i Z_i)    (kinetic 0 where h_i <= 0)
+
+with ``w_i`` the model's volumes (:attr:`jaxsph.Problem.w`) and ``Z`` from the scene's datum
+(``min Z = 0``); ``mass_rel_change = (M - M0) / M0``, ``energy_rel_change = (E - E0) / E0``.
+
+Criteria (a run passes when every check that applies to its case holds):
+
+* always: every state finite, ``min h >= 0`` after every step, the run reached its end;
+* ``mass`` (closed boundaries: walls, periodic): ``|M - M0| / M0 <= 1e-12`` (float64),
+  ``<= 1e3 eps32 = 1.19e-4`` (float32);
+* ``energy`` (dam breaks: a step in depth at rest between walls, whose exact entropy solution
+  loses energy): ``E <= E0 (1 + 1e-12)`` (float64), ``E <= E0 (1 + 1e3 eps32)`` (float32);
+* ``rest`` (lakes at rest): ``max_i |H_i - H_i(0)| <= 1e-13`` m and ``max_i |q_i| <= 1e-13``
+  m^2/s over every step (float64), both ``<= 1e3 eps32 max_i H_i(0)`` (float32); not for schemes
+  the README does not claim to keep that lake at rest (``Case.unbalanced``).
+
+"The narrowest kernel the neighbourhood allows" (:func:`narrowest_ratio`): the support radius
+``kappa l`` must reach the neighbouring particle across the widest gap (ghost mirrors included),
+else a particle has no neighbour; the case takes ``kappa l = 1.1 x`` that gap, i.e.
+``ratio = l / dx = 0.55`` on a lattice with the Wendland C2 kernel (``kappa = 2``).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import JaxsphError
+from ._progress import Progress
+from .api import DEFAULT_CFL, DEFAULT_RATIO, make_particles, setup
+from .boundaries import Periodic, Wall
+from .integrators import INTEGRATORS, get_integrator
+from .kernels import DEFAULT_KERNEL, get_kernel
+from .model import State
+from .scenes import G, Scene, exact_rest_depth, get_scene
+from .schemes import SCHEMES, get_scheme
+from .solver import cfl_step, step
+
+COLUMNS = ("case", "scheme", "integrator", "finite", "min_h", "mass_rel_change",
+           "energy_rel_change", "rest_drift", "steps", "passed")
+CHECKS = ("mass", "energy", "rest")
+
+EPS32 = float(np.finfo(np.float32).eps)
+#: float64 bounds (units of the problem: relative mass and energy, metres of surface)
+MASS_TOL = 1e-12
+ENERGY_TOL = 1e-12
+REST_TOL = 1e-13
+#: float32 bounds, in float32 eps units (relative; the rest bound times max H(0))
+FLOAT32_TOL = 1e3 * EPS32
+#: kernel support over the widest particle gap for "the narrowest kernel"
+NARROW_MARGIN = 1.1
+#: a run to a final time gives up (passed = False) after this many times its first CFL steps
+STEP_CAP_FACTOR = 100
+
+ALL_SCHEMES = tuple(SCHEMES)
+ALL_INTEGRATORS = tuple(INTEGRATORS)
+#: schemes not claimed to keep a wet/dry lake at rest (README's scheme table: ``naive`` fails
+#: everywhere, ``poster`` on wet/dry lakes): the rest check does not apply to them
+NOT_WET_DRY_BALANCED = ("naive", "poster")
+#: schemes whose pair weights come from the kernel (``fv`` is nearest-neighbour: no kernel width)
+KERNEL_SCHEMES = tuple(s for s in ALL_SCHEMES if s != "fv")
+
+
+# -- scenes of the study -------------------------------------------------------------------------
+
+
+def _flat(x):
+    return np.zeros_like(np.asarray(x, dtype=np.float64))
+
+
+def _dam_scene(name, description, topography, level, x_dam, domain, t_final, film=0.0):
+    """Water at rest with surface ``level`` left of ``x_dam`` (where the bed is below it), a film
+    of ``film`` metres (or dry) beyond; walls at both ends."""
+    def initial(x, Z, dtype=np.float64):
+        wet = exact_rest_depth(Z, level, dtype)
+        h = np.where(np.asarray(x) < x_dam, wet, dtype(film)).astype(dtype)
+        return h, np.zeros_like(h)
+
+    return Scene(name, description, domain, topography, initial, Wall(), Wall(), "unsteady",
+                 t_final, notes={"level": level, "x_dam": x_dam, "film": film})
+
+
+DRY_DAM = _dam_scene("stability-dry-dam", "dam break, h = 1 | 1e-10 m, walls, t = 20 s", _flat,
+                     1.0, 5.0, (0.0, 10.0), 20.0, film=1e-10)
+
+
+def _beach(x):
+    """Flat for ``x < 8``, then a 1:4 beach rising to 3 m at the wall (``x = 20``)."""
+    return np.maximum(0.0, 0.25 * (np.asarray(x, dtype=np.float64) - 8.0))
+
+
+BEACH = _dam_scene("stability-beach", "dam break (h = 1, x < 4) running up a dry 1:4 beach, "
+                   "walls, t = 20 s", _beach, 1.0, 4.0, (0.0, 20.0), 20.0)
+
+
+def _cliff(x):
+    """A vertical cliff 0.4 m high at ``x = 10`` (discontinuous bed)."""
+    return np.where(np.asarray(x, dtype=np.float64) < 10.0, 0.0, 0.4)
+
+
+CLIFF = _dam_scene("stability-cliff", "dam break (h = 1, x < 4) onto a dry cliff 0.4 m high at "
+                   "x = 10, walls, t = 20 s", _cliff, 1.0, 4.0, (0.0, 20.0), 20.0)
+
+
+def _double_rarefaction(depth=1.0, speed=7.0, x_mid=10.0):
+    """``h = 1`` and ``u = -7 | +7`` m/s about ``x = 10``: ``2 sqrt(g h) = 6.26 < 7``, so the two
+    rarefactions open a dry middle; then the water hits the walls and returns."""
+    def initial(x, Z, dtype=np.float64):
+        h = np.full(np.shape(x), depth, dtype=dtype)
+        q = np.where(np.asarray(x) < x_mid, -speed * depth, speed * depth).astype(dtype)
+        return h, q
+
+    return Scene("stability-double-rarefaction", "double rarefaction u = -7 | +7 m/s, h = 1, "
+                 "dries the middle of a flat channel, walls, t = 10 s", (0.0, 20.0), _flat,
+                 initial, Wall(), Wall(), "unsteady", 10.0,
+                 notes={"speed": speed, "critical_speed": 2.0 * math.sqrt(G * depth)})
+
+
+DOUBLE_RAREFACTION = _double_rarefaction()
+
+
+def _block(x):
+    """A block 0.2 m high on ``[8, 12)`` (steps up and down)."""
+    x = np.asarray(x, dtype=np.float64)
+    return np.where((x >= 8.0) & (x < 12.0), 0.2, 0.0)
+
+
+def _step_flow(level=1.0, discharge=1.0):
+    def initial(x, Z, dtype=np.float64):
+        h = exact_rest_depth(Z, level, dtype)
+        return h, np.full(np.shape(h), discharge, dtype=dtype)
+
+    return Scene("stability-step-flow", "current q = 1 over a discontinuous block (0.2 m, "
+                 "H = 1), periodic, t = 50 s", (0.0, 20.0), _block, initial, Periodic(),
+                 Periodic(), "unsteady", 50.0, notes={"level": level, "discharge": discharge})
+
+
+STEP_FLOW = _step_flow()
+
+
+# -- cases ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Case:
+    """One adversarial case: a scene, its discretisation, how long it runs and what is checked.
+
+    ``t_final`` (seconds) or ``steps`` (a fixed count) sets the length; ``quick_*`` the small
+    version. ``ratio = "narrowest"`` takes :func:`narrowest_ratio`. ``checks`` is a subset of
+    ``("mass", "energy", "rest")`` (see the module docstring); ``quick_pairs`` are the
+    ``(scheme, integrator)`` pairs the quick sweep runs. ``dt`` fixes the step (no CFL).
+    ``unbalanced`` lists schemes that run the case without the ``rest`` check (they are not
+    claimed to keep that lake at rest).
+    """
+
+    name: str
+    scene: object  # a Scene or a registered name
+    particles: int
+    quick_particles: int
+    t_final: float | None = None
+    steps: int | None = None
+    quick_t_final: float | None = None
+    quick_steps: int | None = None
+    jitter: float = 0.0
+    ratio: object = DEFAULT_RATIO  # a float or "narrowest"
+    cfl: float = DEFAULT_CFL
+    dtype: str = "float64"
+    dt: float | None = None
+    schemes: tuple = ALL_SCHEMES
+    integrators: tuple = ALL_INTEGRATORS
+    checks: tuple = ()
+    quick_pairs: tuple = ()
+    unbalanced: tuple = ()
+    seed: int = 0
+
+    def __post_init__(self):
+        if (self.t_final is None) == (self.steps is None):
+            raise JaxsphError(f"case {self.name!r}: give exactly one of t_final and steps")
+        unknown = set(self.checks) - set(CHECKS)
+        if unknown:
+            raise JaxsphError(f"case {self.name!r}: unknown checks {sorted(unknown)}; choose from {CHECKS}")
+
+    def checks_for(self, scheme: str) -> tuple:
+        """The checks that apply to a run of this case with ``scheme``."""
+        return tuple(c for c in self.checks if not (c == "rest" and scheme in self.unbalanced))
+
+    def sized(self, quick: bool) -> "Case":
+        """The quick version (small N, short run) or the case itself."""
+        if not quick:
+            return self
+        length = ({"t_final": self.quick_t_final or self.t_final} if self.t_final is not None
+                  else {"steps": self.quick_steps or self.steps})
+        return replace(self, particles=self.quick_particles, **length)
+
+
+def _pairs(schemes, integrators, offset):
+    """Pairs for the quick sweep: schemes in turn, integrators shifted by ``offset``."""
+    return tuple((s, integrators[(i + offset) % len(integrators)]) for i, s in enumerate(schemes))
+
+
+CASES = (
+    Case("dry-dam", DRY_DAM, 200, 50, t_final=20.0, quick_t_final=3.0,
+         checks=("mass", "energy"), quick_pairs=(("wb", "ssprk2"), ("poster", "euler"))),
+    Case("lake-emerged-100k", "lake-emerged", 100, 50, steps=100_000, quick_steps=2000,
+         checks=("mass", "rest"), unbalanced=NOT_WET_DRY_BALANCED,
+         quick_pairs=(("hydrostatic", "ssprk3"),)),
+    Case("double-rarefaction", DOUBLE_RAREFACTION, 200, 50, t_final=10.0, quick_t_final=2.0,
+         checks=("mass",), quick_pairs=(("naive", "euler"),)),
+    Case("dam-beach", BEACH, 200, 50, t_final=20.0, quick_t_final=4.0,
+         checks=("mass", "energy"), quick_pairs=(("wb", "euler"),)),
+    Case("dam-cliff", CLIFF, 200, 50, t_final=20.0, quick_t_final=4.0,
+         checks=("mass", "energy"), quick_pairs=(("hydrostatic", "euler"),)),
+    Case("step-flow", STEP_FLOW, 200, 50, t_final=50.0, quick_t_final=5.0,
+         checks=("mass",), quick_pairs=(("fv", "ssprk2"),)),
+    Case("bump-shock-long", "bump-shock", 100, 50, t_final=1000.0, quick_t_final=40.0,
+         quick_pairs=(("hydrodynamic", "euler"),)),
+    Case("thacker-10-periods", "thacker", 100, 50,
+         t_final=10 * get_scene("thacker").notes["period"],
+         quick_t_final=get_scene("thacker").notes["period"],
+         checks=("mass",), quick_pairs=(("poster", "ssprk3"),)),
+    Case("jitter-45", DRY_DAM, 200, 50, t_final=20.0, quick_t_final=3.0, jitter=0.45,
+         checks=("mass", "energy"), quick_pairs=(("wb", "euler"),)),
+    Case("narrowest-kernel", DRY_DAM, 200, 50, t_final=20.0, quick_t_final=3.0,
+         ratio="narrowest", schemes=KERNEL_SCHEMES, checks=("mass", "energy"),
+         quick_pairs=(("hydrostatic", "ssprk2"),)),
+    Case("cfl-1", DRY_DAM, 200, 50, t_final=20.0, quick_t_final=3.0, cfl=1.0,
+         checks=("mass", "energy"), quick_pairs=(("fv", "euler"),)),
+    Case("dry-dam-float32", DRY_DAM, 200, 50, t_final=20.0, quick_t_final=3.0,
+         dtype="float32", checks=("mass", "energy"), quick_pairs=(("naive", "ssprk3"),)),
+    Case("lake-emerged-float32", "lake-emerged", 100, 50, steps=100_000, quick_steps=2000,
+         dtype="float32", checks=("mass", "rest"), unbalanced=NOT_WET_DRY_BALANCED,
+         quick_pairs=(("wb", "euler"),)),
+)
+
+
+def narrowest_ratio(particles, kernel=DEFAULT_KERNEL, margin: float = NARROW_MARGIN) -> float:
+    """Smallest ``ratio = l / dx`` whose support ``kappa l`` reaches the neighbour across the
+    widest gap between consecutive particles, the mirror images at the two ends included
+    (``2 (x_1 - a)`` and ``2 (b - x_N)``), times ``margin``: ``ratio = margin g_max / (kappa dx)``.
+    On a lattice ``g_max = dx``: ``0.55`` for the Wendland and spline kernels (``kappa = 2``)."""
+    x = np.asarray(particles.x, dtype=np.float64)
+    a, b = particles.domain
+    gaps = np.diff(np.concatenate([[2 * a - x[0]], x, [2 * b - x[-1]]]))
+    return float(margin * gaps.max() / (get_kernel(kernel).kappa * particles.mean_spacing))
+
+
+# -- one run -------------------------------------------------------------------------------------
+
+
+class Track(NamedTuple):
+    """Carry of :func:`tracked_run`: what is kept over every step."""
+
+    state: State
+    t: jnp.ndarray
+    steps: jnp.ndarray
+    finite: jnp.ndarray  # every state so far finite
+    min_h: jnp.ndarray  # min_i h_i over every finite state
+    drift: jnp.ndarray  # max_i |H_i - H_i(0)| over every finite state
+    max_q: jnp.ndarray  # max_i |q_i| over every finite state
+
+
+def tracked_run(problem, *, integrator="euler", cfl=DEFAULT_CFL, dt=None, t_final=None,
+                max_steps: int, max_dt=None) -> Track:
+    """Run ``problem`` from its initial state until ``t_final`` (the last step shortened to land
+    on it) or for ``max_steps`` steps, whichever comes first, stopping early at the first
+    non-finite state. One jitted ``lax.while_loop``; never raises on a blow-up.
+
+    ``dt`` fixes the step (else CFL steps, capped at ``max_dt``).
+    """
+    model = problem.model
+    method = get_integrator(integrator)
+    dtype = model.dtype
+    t_stop = jnp.asarray(np.inf if t_final is None else t_final, dtype)
+
+    @jax.jit
+    def run(state0, params, t_stop, limit):
+        frozen = model.freeze(params)
+        surface0 = state0.h + params.topography
+
+        def cond(c: Track):
+            return c.finite & (c.t < t_stop) & (c.steps < limit)
+
+        def body(c: Track):
+            out = step(model, frozen, c.state, c.t, integrator=method, cfl=cfl, dt=dt,
+                       t_stop=t_stop, max_dt=max_dt)
+            s = out.state
+            finite = jnp.all(jnp.isfinite(s.h)) & jnp.all(jnp.isfinite(s.q)) & jnp.isfinite(out.t)
+
+            def keep(old, new):
+                return jnp.where(finite, jnp.maximum(old, new), old)
+
+            return Track(s, out.t, c.steps + 1, finite,
+                         jnp.where(finite, jnp.minimum(c.min_h, jnp.min(s.h)), c.min_h),
+                         keep(c.drift, jnp.max(jnp.abs(s.h + params.topography - surface0))),
+                         keep(c.max_q, jnp.max(jnp.abs(s.q))))
+
+        zero = jnp.zeros((), dtype)
+        start = Track(state0, zero, jnp.asarray(0), jnp.asarray(True), jnp.min(state0.h), zero,
+                      jnp.max(jnp.abs(state0.q)))
+        return jax.lax.while_loop(cond, body, start)
+
+    return run(problem.state0, problem.params, t_stop, jnp.asarray(int(max_steps)))
+
+
+def mass(w, h) -> float:
+    """``sum_i w_i h_i`` (float64)."""
+    return float(np.sum(np.asarray(w, np.float64) * np.asarray(h, np.float64)))
+
+
+def energy(w, h, q, Z, g) -> float:
+    """``sum_i w_i (q_i^2 / (2 h_i) + g h_i^2 / 2 + g h_i Z_i)``, kinetic 0 where ``h_i <= 0``."""
+    h, q, Z, w = (np.asarray(v, np.float64) for v in (h, q, Z, w))
+    wet = h > 0
+    kinetic = np.where(wet, q * q / (2.0 * np.where(wet, h, 1.0)), 0.0)
+    return float(np.sum(w * (kinetic + 0.5 * g * h * h + g * h * Z)))
+
+
+@dataclass
+class Row:
+    """One run of the study (``None``: the check does not apply to the case)."""
+
+    case: str
+    scheme: str
+    integrator: str
+    finite: bool | None
+    min_h: float | None
+    mass_rel_change: float | None
+    energy_rel_change: float | None
+    rest_drift: float | None
+    steps: int
+    passed: bool
+    failures: tuple = ()
+    max_q: float | None = None
+    t: float | None = None
+    seconds: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in COLUMNS}
+
+
+def tolerances(dtype: str, surface_scale: float = 1.0) -> dict:
+    """Bounds per check (see the module docstring); ``surface_scale`` = ``max_i H_i(0)``."""
+    if dtype == "float32":
+        return {"mass": FLOAT32_TOL, "energy": FLOAT32_TOL, "rest": FLOAT32_TOL * surface_scale}
+    return {"mass": MASS_TOL, "energy": ENERGY_TOL, "rest": REST_TOL}
+
+
+def _step_cap(problem, case: Case, cfl: float) -> int:
+    """Steps allowed: the fixed count, ``t_final / dt`` for a fixed step, else
+    ``STEP_CAP_FACTOR`` times ``t_final`` over the first CFL step (a collapsing step is a failure,
+    not a hang)."""
+    if case.steps is not None:
+        return int(case.steps)
+    if case.dt is not None:
+        return int(math.ceil(case.t_final / case.dt)) + 1
+    rate = problem.tendency().rate
+    dt0 = float(cfl_step(rate, cfl))
+    if problem.scene.max_dt is not None:
+        dt0 = min(dt0, float(problem.scene.max_dt))
+    return max(1000, int(STEP_CAP_FACTOR * case.t_final / dt0))
+
+
+def build_problem(case: Case, scheme: str):
+    """The case's :class:`jaxsph.Problem` for ``scheme``."""
+    scene = get_scene(case.scene)
+    ratio = case.ratio
+    if ratio == "narrowest":
+        ratio = narrowest_ratio(make_particles(scene, case.particles, case.jitter, case.seed))
+    return setup(scene, case.particles, scheme=scheme, ratio=float(ratio), jitter=case.jitter,
+                 seed=case.seed, dtype=case.dtype)
+
+
+def run_case(case: Case, scheme: str, integrator: str) -> Row:
+    """Run one case with one scheme and integrator and judge it (see the module docstring)."""
+    start = time.perf_counter()
+    problem = build_problem(case, scheme)
+    scene = problem.scene
+    cap = _step_cap(problem, case, case.cfl)
+    out = tracked_run(problem, integrator=integrator, cfl=case.cfl, dt=case.dt,
+                      t_final=case.t_final, max_steps=cap, max_dt=scene.max_dt)
+    jax.block_until_ready(out)
+    w = problem.w
+    Z = np.asarray(problem.params.topography, np.float64)
+    h0, q0 = (np.asarray(v, np.float64) for v in problem.state0)
+    h1, q1 = (np.asarray(v, np.float64) for v in out.state)
+    finite = bool(out.finite)
+    steps, t = int(out.steps), float(out.t)
+    tol = tolerances(case.dtype, float(np.max(h0 + Z)))
+    values = {"mass": None, "energy": None, "rest": None}
+    checks = case.checks_for(scheme)
+    if finite:
+        if "mass" in checks:
+            m0 = mass(w, h0)
+            values["mass"] = (mass(w, h1) - m0) / m0
+        if "energy" in checks:
+            e0 = energy(w, h0, q0, Z, scene.g)
+            values["energy"] = (energy(w, h1, q1, Z, scene.g) - e0) / e0
+        if "rest" in checks:
+            values["rest"] = float(out.drift)
+    failures = []
+    if not finite:
+        failures.append(f"non-finite after step {steps} (t = {t:.6g})")
+    min_h = float(out.min_h)
+    if not min_h >= 0:
+        failures.append(f"negative depth {min_h:.3e}")
+    if finite:
+        if case.steps is None and t < case.t_final:
+            failures.append(f"stopped at t = {t:.6g} < {case.t_final:.6g} after {steps} steps")
+        if values["mass"] is not None and not abs(values["mass"]) <= tol["mass"]:
+            failures.append(f"mass changed by {values['mass']:+.2e} > {tol['mass']:.0e}")
+        if values["energy"] is not None and not values["energy"] <= tol["energy"]:
+            failures.append(f"energy rose by {values['energy']:+.2e} > {tol['energy']:.0e}")
+        if values["rest"] is not None and not values["rest"] <= tol["rest"]:
+            failures.append(f"lake drifted by {values['rest']:.2e} m > {tol['rest']:.0e} m")
+        if values["rest"] is not None and not float(out.max_q) <= tol["rest"]:
+            failures.append(f"lake moved: max |q| = {float(out.max_q):.2e} m^2/s > {tol['rest']:.0e}")
+    return Row(case.name, scheme, integrator, finite, min_h, values["mass"], values["energy"],
+               values["rest"], steps, not failures, tuple(failures),
+               max_q=float(out.max_q) if "rest" in checks else None, t=t,
+               seconds=time.perf_counter() - start)
+
+
+# -- the study -----------------------------------------------------------------------------------
+
+
+def _selection(names, known: tuple, what: str, check) -> tuple:
+    if names is None:
+        return known
+    if isinstance(names, str):
+        names = [n.strip() for n in names.split(",") if n.strip()]
+    names = tuple(names)
+    if not names:
+        raise JaxsphError(f"no {what} given; choose from: {', '.join(known)}")
+    for n in names:
+        check(n)
+    return names
+
+
+def plan(quick: bool = False, schemes=None, integrators=None, cases=CASES) -> list:
+    """``(case, scheme, integrator)`` runs of the study: every applicable pair at full size; in
+    quick mode each case's ``quick_pairs`` (or, when the selection removes them all, its first
+    applicable scheme and integrator), every case at least once where the selection allows."""
+    schemes = _selection(schemes, ALL_SCHEMES, "schemes", get_scheme)
+    integrators = _selection(integrators, ALL_INTEGRATORS, "integrators", get_integrator)
+    runs = []
+    for case in cases:
+        sized = case.sized(quick)
+        ok_s = [s for s in case.schemes if s in schemes]
+        ok_i = [i for i in case.integrators if i in integrators]
+        if not ok_s or not ok_i:
+            continue
+        if quick:
+            pairs = [(s, i) for s, i in case.quick_pairs if s in ok_s and i in ok_i] or [(ok_s[0], ok_i[0])]
+        else:
+            pairs = [(s, i) for s in ok_s for i in ok_i]
+        runs += [(sized, s, i) for s, i in pairs]
+    return runs
+
+
+def stability_study(quick: bool = False, schemes=None, integrators=None, progress: bool = True,
+                    cases=CASES) -> list:
+    """Run the stability study and return one :class:`Row` per (case, scheme, integrator).
+
+    ``quick=True`` runs a small version of every case (about a minute on 2 cores);
+    ``schemes``/``integrators`` (names or comma-separated strings) restrict the sweep.
+    """
+    runs = plan(quick, schemes, integrators, cases)
+    bar = Progress(len(runs), label="stability", enabled=progress)
+    rows = []
+    total_steps = 0
+    for k, (case, scheme, integrator) in enumerate(runs):
+        bar.label = f"stability {case.name} {scheme} {integrator}"
+        bar.update(k, total_steps)
+        row = run_case(case, scheme, integrator)
+        total_steps += row.steps
+        rows.append(row)
+    bar.label = "stability"
+    bar.update(len(runs), total_steps)
+    bar.close()
+    return rows
+
+
+# -- output --------------------------------------------------------------------------------------
+
+
+def _cell(value, fmt):
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "NO"
+    return fmt.format(value)
+
+
+_FORMATS = {"finite": "{}", "min_h": "{:.3e}", "mass_rel_change": "{:+.2e}",
+            "energy_rel_change": "{:+.2e}", "rest_drift": "{:.2e}", "steps": "{}"}
+
+CRITERIA = (
+    f"Criteria: finite, min h >= 0 after every step; mass |M - M0|/M0 <= {MASS_TOL:.0e} with "
+    f"closed boundaries; dam-break energy E <= E0 (1 + {ENERGY_TOL:.0e}); lake drift "
+    f"max |H - H0| <= {REST_TOL:.0e} m and max |q| <= {REST_TOL:.0e} m^2/s over every step "
+    "(not for naive, poster: not claimed balanced on wet/dry lakes). float32: {FLOAT32_TOL:.2e} = 1e3 eps32 "
+    "relative (drift: times max H0). '-': the check does not apply to the case."
+)
+
+
+def markdown_table(rows) -> str:
+    """The rows as a markdown table (with a ``why`` column for failed runs)."""
+    heads = list(COLUMNS) + ["why"]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "|".join("---" for _ in heads) + "|"]
+    for row in rows:
+        cells = [row.case, row.scheme, row.integrator]
+        cells += [_cell(getattr(row, k), _FORMATS[k]) for k in COLUMNS[3:-1]]
+        cells += ["yes" if row.passed else "**NO**", "; ".join(row.failures)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def summary(rows) -> str:
+    failed = [r for r in rows if not r.passed]
+    cases = len({r.case for r in rows})
+    return (f"{len(rows) - len(failed)} of {len(rows)} runs passed ({cases} cases)"
+            + ("" if not failed else "; failed: " + ", ".join(
+                f"{r.case} {r.scheme} {r.integrator}" for r in failed)))
+
+
+def write_stability(rows, out_dir) -> tuple:
+    """Write ``out_dir/stability.csv`` (columns ``COLUMNS``; empty where a check does not apply)
+    and ``out_dir/stability.md``; returns both paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path, md_path = out / "stability.csv", out / "stability.md"
+    with open(csv_path, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(COLUMNS)
+        for row in rows:
+            writer.writerow(["" if v is None else repr(v) if isinstance(v, float) else v
+                             for v in row.as_dict().values()])
+    md_path.write_text("# Stability study\n\n" + CRITERIA + "\n\n" + markdown_table(rows) + "\n\n"
+                       + summary(rows) + "\n")
+    return csv_path, md_path
+
+
+__all__ = ["CASES", "COLUMNS", "Case", "Row", "narrowest_ratio", "run_case", "stability_study",
+           "tracked_run", "write_stability"]
