@@ -125,15 +125,16 @@ CLIFF = _dam_scene("stability-cliff", "dam break (h = 1, x < 4) onto a dry cliff
                    "x = 10, walls, t = 20 s", _cliff, 1.0, 4.0, (0.0, 20.0), 20.0)
 
 
-def _double_rarefaction(depth=1.0, speed=7.0, x_mid=10.0):
-    """``h = 1`` and ``u = -7 | +7`` m/s about ``x = 10``: ``2 sqrt(g h) = 6.26 < 7``, so the two
-    rarefactions open a dry middle; then the water hits the walls and returns."""
+def _double_rarefaction(depth=1.0, speed=10.0, x_mid=10.0):
+    """``h = 1`` and ``u = -10 | +10`` m/s about ``x = 10``: ``2 sqrt(g h) = 6.26 < 10``, so the
+    two rarefactions open a dry middle (numerically ~1e-10 m deep at N = 200; at 7 m/s the
+    schemes' diffusion still leaves 1e-4 m); then the water hits the walls and returns."""
     def initial(x, Z, dtype=np.float64):
         h = np.full(np.shape(x), depth, dtype=dtype)
         q = np.where(np.asarray(x) < x_mid, -speed * depth, speed * depth).astype(dtype)
         return h, q
 
-    return Scene("stability-double-rarefaction", "double rarefaction u = -7 | +7 m/s, h = 1, "
+    return Scene("stability-double-rarefaction", "double rarefaction u = -10 | +10 m/s, h = 1, "
                  "dries the middle of a flat channel, walls, t = 10 s", (0.0, 20.0), _flat,
                  initial, Wall(), Wall(), "unsteady", 10.0,
                  notes={"speed": speed, "critical_speed": 2.0 * math.sqrt(G * depth)})
