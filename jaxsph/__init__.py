@@ -22,6 +22,7 @@ from .particles import ParticleSet, from_positions, jittered, lattice
 from .scenes import SCENES, Scene, get_scene, load_scene_file
 from .schemes import SCHEMES, get_scheme
 from .solver import Rollout, integrate, rollout, step
+from .stability import stability_study
 from .status import Status
 from .weights import WEIGHTS, FiniteVolumeParticles, KernelGradients, Voronoi, get_weights
 
@@ -35,5 +36,5 @@ __all__ = [
     "check_params", "check_state", "enable_x64", "from_positions", "get_kernel", "get_scene", "get_scheme",
     "get_weights",
     "integrate", "jittered", "lattice", "load_scene_file", "make_model", "rollout", "run",
-    "setup", "simulate", "status", "step", "water_budget",
+    "setup", "simulate", "stability_study", "status", "step", "water_budget",
 ]
