@@ -28,11 +28,17 @@ combined in this convex form, written out directly (an increment ``q + dt (L_q -
 k)`` cancels when ``dt k`` is large, and can then even flip the sign of ``q`` in float32).
 Friction alone thus gives ``q / (1 + dt k)`` per sub-step: the sign is kept and ``|q|`` never
 grows, exactly in floating point, and at rest (``q = 0``) the discharge stays exactly 0.
+
+**Round-off negative depths** (``-16 eps max h <= h < 0``) after any stage are set to 0
+(:func:`drop_round_off`); anything more negative is left for the run's status to flag.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
 
 from ._errors import JaxsphError
 from .model import State
@@ -78,10 +84,33 @@ class ExplicitRK:
                 alpha = self.shu_osher[i]
                 q_euler = (previous.q + dt * k_prev.dq) / (1.0 + dt * k_prev.damping)
                 u = State(u.h, q_euler if alpha == 0 else alpha * state.q + (1.0 - alpha) * q_euler)
+            u = State(drop_round_off(u.h, state.h), u.q)
             if c is None:
                 return u, stages
             t_s = t + c * dt
             stages.append((u, t_s, rhs(u, t_s)))
+
+
+#: depths in ``[-ROUND_OFF * eps * max_i h_i, 0)`` after a stage are round-off of a
+#: non-negative update and are set to 0 (see :func:`drop_round_off`)
+ROUND_OFF = 16
+
+
+def drop_round_off(h_new, h_old):
+    """``h_new`` with round-off negatives set to 0::
+
+        h_i <- 0   where   -ROUND_OFF * eps * max_j h_old_j <= h_i < 0
+
+    Under the CFL rule every Euler stage is a convex combination of non-negative states in
+    exact arithmetic, but the pair sum into a dry particle next to water moving away from it
+    can round to about -1e-18 (a tenth of ``eps * max h``). Such a value is not a depth, yet
+    the run's status would count it as one and stop. Only round-off is dropped: a larger
+    negative depth (an unstable step) stays and is flagged. The mass this adds is below
+    ``ROUND_OFF * eps * max h`` per particle, within the round-off of the mass itself; a
+    positive or zero depth is returned bit for bit (the lake at rest is untouched)."""
+    eps = jnp.finfo(h_new.dtype).eps
+    floor = -ROUND_OFF * eps * jax.lax.stop_gradient(jnp.max(h_old))
+    return jnp.where((h_new < 0) & (h_new >= floor), jnp.zeros_like(h_new), h_new)
 
 
 def _combine(state: State, dt, ks, coefficients) -> State:

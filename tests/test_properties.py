@@ -9,7 +9,8 @@
   zeros, films of 1e-12 to 1e-6 m, bounded velocities) for every scheme and integrator.
 * Mass: with walls at both ends ``sum_i w_i h_i`` changes by round-off only over several steps.
 
-Positivity fails today in several cases (marked ``xfail(strict=True)``, with the shrunk
+Positivity fails for the baselines poster and naive with SSP-RK2/RK3 at wet/dry fronts (marked
+``xfail(strict=True)``, with the shrunk
 counterexamples kept as explicit examples): see ``KNOWN_FAILURES``.
 
 Cost: a particle set fixes the compiled program (its neighbourhood is static), so each test
@@ -219,25 +220,16 @@ def _film_below_a_step():
     return h, np.zeros(N), np.where(np.arange(N) >= 6, 0.25, 0.0)
 
 
-# Known failures (xfail, strict: once mended, the marks must go):
-# * receding: the dry particle beside the receding one gets h = -3e-20 .. -8e-18 m after one
-#   step (round-off, but negative, and integrate refuses any h < 0), with every CFL tried (0.5
-#   to 1), for wb (also with fvpm weights), hydrostatic, hydrodynamic and naive (Euler: h_6 =
-#   -4.3e-19 m beside a particle moving left), Euler included.
-# * front: the multi-stage integrators at a wet/dry front (being fixed elsewhere): the film
-#   below a step gives h_6 = -7.6e2 m (poster, ssprk3), -2.8 m (poster, ssprk2), h_7 = -6.8e-4
-#   and -2.2e-3 m (naive, ssprk2 / ssprk3).
-# * fv, the receding kind too: h_6 = -7.7e-19 m (Euler, a wet particle moving left at 1 m/s,
-#   CFL 1) and, with ssprk3, a film h_13 = 1e-6 m moving left at 1 m/s, CFL 0.5: h_14 = -2e-23 m.
-RECEDING = "a dry particle beside a receding wet one gets h ~ -1e-18 m (round-off) after one step"
+# Known failures (xfail, strict: once mended, the marks must go): the multi-stage integrators
+# at a wet/dry front with the two baselines that are not positive there: the film below a step
+# gives h_6 = -7.6e2 m (poster, ssprk3), -2.8 m (poster, ssprk2), h_7 = -6.8e-4 and -2.2e-3 m
+# (naive, ssprk2 / ssprk3).
+# Mended: a dry particle beside a receding wet one got h = -3e-20 .. -8e-18 m after one step
+# (round-off of a non-negative update; every CFL, every other scheme, Euler included), which
+# the run's status counted as a negative depth; jaxsph.integrators.drop_round_off sets such
+# values to 0 (the _receding* examples below).
 FRONT = "multi-stage integrator at a wet/dry front: h < 0 after one CFL step"
-KNOWN_FAILURES = {
-    **{(s, i): RECEDING for s in ("wb", "hydrostatic", "hydrodynamic") for i in INTEGRATORS},
-    ("wb", "euler", "fvpm"): RECEDING,
-    **{(s, i): FRONT for s in ("poster", "naive") for i in ("ssprk2", "ssprk3")},
-    **{("fv", i): RECEDING for i in INTEGRATORS},
-    ("naive", "euler"): RECEDING,
-}
+KNOWN_FAILURES = {(s, i): FRONT for s in ("poster", "naive") for i in ("ssprk2", "ssprk3")}
 # every scheme with its own weights (kernel gradients for the SPH schemes), and the default
 # scheme with the default weights off the lattice
 CASES = [(s, i, "own") for s in jaxsph.SCHEMES for i in INTEGRATORS] + [("wb", "euler", "fvpm")]
