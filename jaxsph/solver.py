@@ -26,6 +26,7 @@ friction is one where pair sums, sources and friction balance.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -91,6 +92,7 @@ class StepOutput(NamedTuple):
     residual: jnp.ndarray
     courant: jnp.ndarray
     flags: jnp.ndarray
+    stage_courant: jnp.ndarray  # dt * max_i rate_i at the later stages (0 for Euler)
 
 
 def step_flags(new: State, t, t_new, dt, courant) -> jnp.ndarray:
@@ -103,7 +105,7 @@ def step_flags(new: State, t, t_new, dt, courant) -> jnp.ndarray:
 
 
 def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", cfl=0.9,
-         dt=None, t_stop=None, max_dt=None, with_stages=False):
+         dt=None, t_stop=None, max_dt=None, with_stages=False, shrink=None):
     """One time step from ``(state, t)``; ``residual`` is that of the incoming state.
 
     With ``t_stop`` the step is shortened so as to land exactly on ``t_stop``; ``max_dt`` caps a
@@ -111,12 +113,15 @@ def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", c
     the integrator evaluates the right-hand side at its own time, and stiff effects (friction)
     are applied semi-implicitly in each Euler sub-step (see :mod:`jaxsph.integrators`).
     ``with_stages=True`` also returns the integrator's ``(U_s, t_s, k_s)`` stages (for budgets).
+    ``shrink`` multiplies a CFL step (:func:`cfl_attempt` retries a step with a shorter one).
     """
     method = get_integrator(integrator)
     t = jnp.asarray(t, state.h.dtype)
     k1 = model.tendency(state, frozen, t)
     if dt is None:
         dt = jax.lax.stop_gradient(cfl_step(k1.rate, cfl))
+        if shrink is not None:
+            dt = shrink * dt
         if max_dt is not None:
             dt = jnp.minimum(dt, max_dt)
     dt = jnp.asarray(dt, state.h.dtype)
@@ -132,8 +137,51 @@ def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", c
     new, stages = method.step(rhs, state, k1, t, dt)
     courant = jax.lax.stop_gradient(dt * jnp.max(k1.rate))
     flags = jax.lax.stop_gradient(step_flags(new, t, t_new, dt, courant))
-    out = StepOutput(new, t_new, dt, residual(model, state, k1), courant, flags)
+    later = [jnp.max(k.rate) for _, _, k in stages[1:]]
+    stage_courant = jax.lax.stop_gradient(dt * functools.reduce(jnp.maximum, later)) if later else jnp.zeros_like(dt)
+    out = StepOutput(new, t_new, dt, residual(model, state, k1), courant, flags, stage_courant)
     return (out, stages) if with_stages else out
+
+
+#: :func:`cfl_attempt` accepts a step anyway once the CFL step has been shrunk this far (the
+#: status then says what went wrong), so a retry loop always ends
+MIN_SHRINK = 2.0 ** -30
+
+
+class Attempt(NamedTuple):
+    """Outcome of :func:`cfl_attempt`: the step, whether it is accepted, and the factor on the
+    CFL step for the next attempt."""
+
+    out: StepOutput
+    accepted: jnp.ndarray
+    shrink: jnp.ndarray
+
+
+def cfl_attempt(model: Model, frozen: Frozen, state: State, t, shrink, *, integrator="euler",
+                cfl=0.9, t_stop=None, max_dt=None) -> Attempt:
+    """A CFL step ``dt = shrink * CFL / max rate(U^n)`` that is accepted only if every later
+    stage obeys the CFL condition too, ``dt * max_i rate_i(U_s) <= 1``.
+
+    An SSP Runge-Kutta step is a convex combination of forward-Euler steps from its stages, so
+    it keeps ``h >= 0`` when each of those Euler steps does, i.e. when ``dt`` satisfies the CFL
+    condition at every stage, not only at the first (Gottlieb, Shu & Tadmor 2001). At a wet/dry
+    front a stage can accelerate a film far beyond what the first stage's rate saw. A rejected
+    attempt is retried from the same state with ``shrink * min(1/2, CFL / stage Courant)``;
+    after an accepted one ``shrink`` grows back by 2 up to 1 (runs that never reject are
+    unchanged bit for bit). Euler has no later stage and is always accepted.
+    """
+    out = step(model, frozen, state, t, integrator=integrator, cfl=cfl, t_stop=t_stop,
+               max_dt=max_dt, shrink=shrink)
+    over = out.stage_courant
+    accepted = (over <= 1) | (shrink <= MIN_SHRINK)
+    factor = jnp.where(jnp.isfinite(over) & (over > 0), cfl / over, 0.5)
+    retry = shrink * jnp.clip(factor, 1.0 / 64.0, 0.5)
+    return Attempt(out, accepted, jnp.where(accepted, jnp.minimum(1.0, 2.0 * shrink), retry))
+
+
+def keep_if(accepted, new, old):
+    """``new`` where ``accepted``, else ``old`` (a pytree select)."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(accepted, a, b), new, old)
 
 
 class Rollout(NamedTuple):
@@ -221,20 +269,24 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
 class Tracked(NamedTuple):
     """Outcome of :func:`track_depth`: final state and time, step count, the smallest depth
     met after any step (a positivity check that does not depend on where frames are saved),
-    and the run's :class:`~jaxsph.status.Status` (the loop stops at a fatal flag)."""
+    the run's :class:`~jaxsph.status.Status` (the loop stops at a fatal flag), and the number
+    of rejected attempts (:func:`cfl_attempt`)."""
 
     state: State
     t: jnp.ndarray
     steps: jnp.ndarray
     min_depth: jnp.ndarray
     status: st.Status
+    rejected: jnp.ndarray = 0
+    shrink: jnp.ndarray = 1.0
 
 
 def track_depth(model: Model, state: State, params: Params, t_final, *, integrator="euler",
                 cfl=0.9, max_dt=None) -> Tracked:
     """CFL-stepped run to ``t_final`` (one ``lax.while_loop``, jitted) keeping ``min_i h_i`` over
-    every step; for stability studies. The last step is shortened to land on ``t_final``. It
-    does not raise when the run fails: see ``Tracked.status``."""
+    every step; for stability studies. The last step is shortened to land on ``t_final``; steps
+    whose later stages break the CFL condition are retried (:func:`cfl_attempt`). It does not
+    raise when the run fails: see ``Tracked.status``."""
     method = get_integrator(integrator)
     check_cfl(cfl)
     check_max_dt(max_dt)
@@ -244,14 +296,18 @@ def track_depth(model: Model, state: State, params: Params, t_final, *, integrat
         frozen = model.freeze(params)
 
         def body(c: Tracked):
-            out = step(model, frozen, c.state, c.t, integrator=method, cfl=cfl, t_stop=t_stop,
-                       max_dt=max_dt)
-            return Tracked(out.state, out.t, c.steps + 1, jnp.minimum(c.min_depth, jnp.min(out.state.h)),
-                           st.merge(c.status, out.flags, c.t, c.steps + 1))
+            a = cfl_attempt(model, frozen, c.state, c.t, c.shrink, integrator=method, cfl=cfl,
+                            t_stop=t_stop, max_dt=max_dt)
+            out, ok = a.out, a.accepted
+            return Tracked(keep_if(ok, out.state, c.state), jnp.where(ok, out.t, c.t),
+                           c.steps + ok, jnp.where(ok, jnp.minimum(c.min_depth, jnp.min(out.state.h)), c.min_depth),
+                           st.merge(c.status, jnp.where(ok, out.flags, 0), c.t, c.steps + 1),
+                           c.rejected + (~ok), a.shrink)
 
         t0 = jnp.asarray(0.0, model.dtype)
         start = Tracked(state0, t0, jnp.asarray(0), jnp.min(state0.h),
-                        initial_status(model, state0, params, t0))
+                        initial_status(model, state0, params, t0), jnp.asarray(0),
+                        jnp.asarray(1.0, model.dtype))
         return jax.lax.while_loop(lambda c: (c.t < t_stop) & (c.status.flags & st.FATAL == 0), body, start)
 
     return run(state, params, jnp.asarray(t_final, model.dtype))
@@ -263,12 +319,15 @@ class _Loop(NamedTuple):
     steps: jnp.ndarray
     residual: jnp.ndarray
     status: st.Status
+    rejected: jnp.ndarray  # attempts rejected by cfl_attempt
+    shrink: jnp.ndarray
 
 
 @partial(jax.jit, static_argnames=("model", "integrator", "fixed_dt"))
 def _advance(model, integrator, fixed_dt, params, loop, t_stop, tol, max_steps, cfl, dt, max_dt):
     """While-loop over steps until ``t_stop``, ``residual <= tol``, ``max_steps`` more steps or
-    a fatal status flag."""
+    a fatal status flag. CFL steps go through :func:`cfl_attempt` (a rejected attempt is not a
+    step and leaves the state as it was)."""
     frozen = model.freeze(params)
     start = loop.steps
 
@@ -277,10 +336,16 @@ def _advance(model, integrator, fixed_dt, params, loop, t_stop, tol, max_steps, 
         return (c.t < t_stop) & (c.residual > tol) & (c.steps - start < max_steps) & healthy
 
     def body(c: _Loop):
-        out = step(model, frozen, c.state, c.t, integrator=integrator, cfl=cfl,
-                   dt=dt if fixed_dt else None, t_stop=t_stop, max_dt=max_dt)
-        return _Loop(out.state, out.t, c.steps + 1, out.residual,
-                     st.merge(c.status, out.flags, c.t, c.steps + 1))
+        if fixed_dt:
+            out = step(model, frozen, c.state, c.t, integrator=integrator, dt=dt, t_stop=t_stop)
+            ok, shrink = jnp.asarray(True), c.shrink
+        else:
+            a = cfl_attempt(model, frozen, c.state, c.t, c.shrink, integrator=integrator, cfl=cfl,
+                            t_stop=t_stop, max_dt=max_dt)
+            out, ok, shrink = a.out, a.accepted, a.shrink
+        return _Loop(keep_if(ok, out.state, c.state), jnp.where(ok, out.t, c.t), c.steps + ok,
+                     out.residual, st.merge(c.status, jnp.where(ok, out.flags, 0), c.t, c.steps + 1),
+                     c.rejected + (~ok), shrink)
 
     return jax.lax.while_loop(cond, body, loop)
 
@@ -298,6 +363,7 @@ class Integration:
     frames: list  # list of State (NumPy), one per saved time
     wall_time: float
     status: st.Status | None = None  # non-fatal flags (CFL above 1 with a fixed dt) may be set
+    rejected: int = 0  # CFL attempts rejected because a later stage broke the CFL condition
 
 
 def _raise_for(loop: _Loop, fixed_dt: bool) -> None:
@@ -326,7 +392,7 @@ def _raise_for(loop: _Loop, fixed_dt: bool) -> None:
 def _start(model: Model, state: State, params: Params) -> _Loop:
     t0 = jnp.asarray(0.0, model.dtype)
     return _Loop(state, t0, jnp.asarray(0), jnp.asarray(np.inf, model.dtype),
-                 initial_status(model, state, params, t0))
+                 initial_status(model, state, params, t0), jnp.asarray(0), jnp.asarray(1.0, model.dtype))
 
 
 def _call_advance(model, integrator, dt, params, loop, t_stop, tol, max_steps, cfl, max_dt=None):
@@ -446,4 +512,5 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
         frames=frames,
         wall_time=wall,
         status=loop.status,
+        rejected=int(loop.rejected),
     )

@@ -57,7 +57,7 @@ from .kernels import DEFAULT_KERNEL, get_kernel
 from .model import State
 from .scenes import G, Scene, exact_rest_depth, get_scene
 from .schemes import SCHEMES, get_scheme
-from .solver import cfl_step, step
+from .solver import cfl_attempt, cfl_step, keep_if, step
 
 COLUMNS = ("case", "scheme", "integrator", "finite", "min_h", "mass_rel_change",
            "energy_rel_change", "rest_drift", "steps", "passed")
@@ -281,6 +281,7 @@ class Track(NamedTuple):
     min_h: jnp.ndarray  # min_i h_i over every finite state
     drift: jnp.ndarray  # max_i |H_i - H_i(0)| over every finite state
     max_q: jnp.ndarray  # max_i |q_i| over every finite state
+    shrink: jnp.ndarray  # factor on the next CFL step (jaxsph.solver.cfl_attempt)
 
 
 def tracked_run(problem, *, integrator="euler", cfl=DEFAULT_CFL, dt=None, t_final=None,
@@ -305,22 +306,28 @@ def tracked_run(problem, *, integrator="euler", cfl=DEFAULT_CFL, dt=None, t_fina
             return c.finite & (c.t < t_stop) & (c.steps < limit)
 
         def body(c: Track):
-            out = step(model, frozen, c.state, c.t, integrator=method, cfl=cfl, dt=dt,
-                       t_stop=t_stop, max_dt=max_dt)
-            s = out.state
-            finite = jnp.all(jnp.isfinite(s.h)) & jnp.all(jnp.isfinite(s.q)) & jnp.isfinite(out.t)
+            if dt is None:  # CFL steps, retried where a later stage breaks the CFL condition
+                a = cfl_attempt(model, frozen, c.state, c.t, c.shrink, integrator=method, cfl=cfl,
+                                t_stop=t_stop, max_dt=max_dt)
+                out, ok, shrink = a.out, a.accepted, a.shrink
+            else:
+                out = step(model, frozen, c.state, c.t, integrator=method, dt=dt, t_stop=t_stop)
+                ok, shrink = jnp.asarray(True), c.shrink
+            s = keep_if(ok, out.state, c.state)
+            t = jnp.where(ok, out.t, c.t)
+            finite = jnp.all(jnp.isfinite(s.h)) & jnp.all(jnp.isfinite(s.q)) & jnp.isfinite(t)
 
             def keep(old, new):
                 return jnp.where(finite, jnp.maximum(old, new), old)
 
-            return Track(s, out.t, c.steps + 1, finite,
+            return Track(s, t, c.steps + ok, finite,
                          jnp.where(finite, jnp.minimum(c.min_h, jnp.min(s.h)), c.min_h),
                          keep(c.drift, jnp.max(jnp.abs(s.h + params.topography - surface0))),
-                         keep(c.max_q, jnp.max(jnp.abs(s.q))))
+                         keep(c.max_q, jnp.max(jnp.abs(s.q))), shrink)
 
         zero = jnp.zeros((), dtype)
         start = Track(state0, zero, jnp.asarray(0), jnp.asarray(True), jnp.min(state0.h), zero,
-                      jnp.max(jnp.abs(state0.q)))
+                      jnp.max(jnp.abs(state0.q)), jnp.ones((), dtype))
         return jax.lax.while_loop(cond, body, start)
 
     return run(problem.state0, problem.params, t_stop, jnp.asarray(int(max_steps)))

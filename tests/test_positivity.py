@@ -5,7 +5,9 @@ stage, so they keep ``h >= 0`` only if no Euler stage makes a near-dry particle 
 the first stage's CFL rate allows. Before the desingularised film velocity
 (:func:`jaxsph.schemes.film_velocity`), ``poster`` with ``ssprk3`` on ``lake-emerged`` went
 negative at t = 13.8 and non-finite at t = 14.9 (N = 200), and ``ssprk2`` needed 4722 steps to
-t = 50 against 1192 for Euler.
+t = 50 against 1192 for Euler. Before the drivers retried steps whose later stages break the
+CFL condition (:func:`jaxsph.solver.cfl_attempt`), ``poster`` + ``ssprk3`` went negative on the
+beach and the square-wave bottom below.
 """
 
 import numpy as np
@@ -52,10 +54,10 @@ SCENES = {
 }
 
 
-#: still open: poster's shoreline imbalance over steps and slopes makes one SSP-RK3 stage exceed
-#: the first stage's CFL rate (N = 100, t = 2: beach -3.9e-5 (0 before the film velocity),
-#: square -1.4e-3 at t = 0.045 (non-finite before, finite now))
-OPEN = {("beach", "poster", "ssprk3"), ("square", "poster", "ssprk3")}
+#: none open: poster + ssprk3 on the beach and the square-wave bottom used to go negative (N = 100,
+#: t = 2: -3.9e-5, and -1.4e-3 at t = 0.045) in steps whose later stages broke the CFL
+#: condition; the drivers now retry those (jaxsph.solver.cfl_attempt)
+OPEN: set = set()
 
 
 def tracked(scene, scheme, integrator, cfl, t_final=T_FINAL, n=N):

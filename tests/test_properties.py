@@ -9,9 +9,8 @@
   zeros, films of 1e-12 to 1e-6 m, bounded velocities) for every scheme and integrator.
 * Mass: with walls at both ends ``sum_i w_i h_i`` changes by round-off only over several steps.
 
-Positivity fails for the baselines poster and naive with SSP-RK2/RK3 at wet/dry fronts (marked
-``xfail(strict=True)``, with the shrunk
-counterexamples kept as explicit examples): see ``KNOWN_FAILURES``.
+The shrunk counterexamples of failures found (and mended) are kept as explicit examples; see
+the comment above ``KNOWN_FAILURES``.
 
 Cost: a particle set fixes the compiled program (its neighbourhood is static), so each test
 builds its models once, on a fixed number of particles, and hypothesis draws the topography,
@@ -31,6 +30,7 @@ from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 import jaxsph
+from jaxsph.solver import cfl_attempt
 from conftest import EPS
 from jaxsph.model import Params, State, make_model
 from jaxsph.scenes import exact_rest_depth
@@ -75,14 +75,23 @@ def lake_rollout(scheme: str, layout: str, n_steps: int):
 @functools.cache
 def one_step(scheme: str, integrator: str, weights: str):
     """Jitted ``(state, params, cfl) -> (state, volumes)`` after one CFL step on the jittered
-    set; ``volumes`` are the weight family's at the given kernel width (for masses)."""
+    set, as the drivers take it (:func:`jaxsph.solver.cfl_attempt`: attempts are retried with a
+    shorter step until every stage obeys the CFL condition); ``volumes`` are the weight
+    family's at the given kernel width (for masses)."""
     m = model(scheme, "jittered", weights)
 
     @jax.jit
     def advance(state, params, cfl):
         frozen = m.freeze(params)
-        out = jaxsph.step(m, frozen, state, 0.0, integrator=integrator, cfl=cfl)
-        return out.state, frozen.operator.volumes
+
+        def attempt(carry):
+            _, shrink, _ = carry
+            a = cfl_attempt(m, frozen, state, 0.0, shrink, integrator=integrator, cfl=cfl)
+            return a.out.state, a.shrink, a.accepted
+
+        start = (state, jnp.ones((), jnp.float64), jnp.asarray(False))
+        new, _, _ = jax.lax.while_loop(lambda c: ~c[2], attempt, start)
+        return new, frozen.operator.volumes
 
     return advance
 
@@ -220,16 +229,15 @@ def _film_below_a_step():
     return h, np.zeros(N), np.where(np.arange(N) >= 6, 0.25, 0.0)
 
 
-# Known failures (xfail, strict: once mended, the marks must go): the multi-stage integrators
-# at a wet/dry front with the two baselines that are not positive there: the film below a step
-# gives h_6 = -7.6e2 m (poster, ssprk3), -2.8 m (poster, ssprk2), h_7 = -6.8e-4 and -2.2e-3 m
-# (naive, ssprk2 / ssprk3).
-# Mended: a dry particle beside a receding wet one got h = -3e-20 .. -8e-18 m after one step
-# (round-off of a non-negative update; every CFL, every other scheme, Euler included), which
-# the run's status counted as a negative depth; jaxsph.integrators.drop_round_off sets such
-# values to 0 (the _receding* examples below).
-FRONT = "multi-stage integrator at a wet/dry front: h < 0 after one CFL step"
-KNOWN_FAILURES = {(s, i): FRONT for s in ("poster", "naive") for i in ("ssprk2", "ssprk3")}
+# Mended (once xfail here, counterexamples kept below as explicit examples):
+# * a dry particle beside a receding wet one got h = -3e-20 .. -8e-18 m after one step
+#   (round-off of a non-negative update; every CFL, most schemes, Euler included):
+#   jaxsph.integrators.drop_round_off sets such values to 0;
+# * the multi-stage integrators at a wet/dry front: the film below a step gave h_6 = -7.6e2 m
+#   (poster, ssprk3), -2.8 m (poster, ssprk2), h_7 = -6.8e-4 and -2.2e-3 m (naive, ssprk2 /
+#   ssprk3) in a step whose later stages broke the CFL condition: jaxsph.solver.cfl_attempt
+#   retries such a step with a shorter one.
+KNOWN_FAILURES: dict = {}
 # every scheme with its own weights (kernel gradients for the SPH schemes), and the default
 # scheme with the default weights off the lattice
 CASES = [(s, i, "own") for s in jaxsph.SCHEMES for i in INTEGRATORS] + [("wb", "euler", "fvpm")]
