@@ -529,7 +529,7 @@ CRITERIA = (
     f"Criteria: finite, min h >= 0 after every step; mass |M - M0|/M0 <= {MASS_TOL:.0e} with "
     f"closed boundaries; dam-break energy E <= E0 (1 + {ENERGY_TOL:.0e}); lake drift "
     f"max |H - H0| <= {REST_TOL:.0e} m and max |q| <= {REST_TOL:.0e} m^2/s over every step "
-    "(not for naive, poster: not claimed balanced on wet/dry lakes). float32: {FLOAT32_TOL:.2e} = 1e3 eps32 "
+    f"(not for naive, poster: not claimed balanced on wet/dry lakes). float32: {FLOAT32_TOL:.2e} = 1e3 eps32 "
     "relative (drift: times max H0). '-': the check does not apply to the case."
 )
 

@@ -131,7 +131,7 @@ def test_status_of_a_healthy_run_and_a_long_fixed_step():
 # -- item 4: hangs ---------------------------------------------------------------------------------
 
 def _api(code: str):
-    return subprocess.run([sys.executable, "-c", "import jaxsph\n" + code], capture_output=True,
+    return subprocess.run([sys.executable, "-c", "import jaxsph\njaxsph.enable_x64()\n" + code], capture_output=True,
                           text=True, timeout=120)
 
 
