@@ -94,11 +94,8 @@ from .fluxes import max_speed, wave_speeds
 from .operators import PairOperator, abs_pair_sum, pair_sum
 from .weights import KernelGradients, Voronoi
 
-#: depth floor of ``X = h / max(H, DRY_DEPTH)`` and of the friction laws (metres)
+#: depth below which the velocity ``q/h`` is taken as zero (metres)
 DRY_DEPTH = 1e-10
-#: depth below which the velocity is desingularised (:func:`film_velocity`; metres). 1e-6 still
-#: let ``poster`` + ``ssprk3`` go negative on ``lake-emerged`` (N = 200, -2e-6); 1e-5 and 1e-4 did not
-VELOCITY_DEPTH = 1e-5
 #: ``wb``: depth at or below which a particle counts as a shoreline film (metres)
 FILM_DEPTH = 1e-6
 #: ``hydrodynamic``: hydrostatic reconstruction where ``|Fr^2 - 1| <= CRITICAL_BAND``, fully
@@ -135,44 +132,18 @@ def _safe_divide(a, b, ok):
     return jnp.where(ok, a / jnp.where(ok, b, 1.0), 0.0)
 
 
-def film_velocity(h, q, eps=None):
-    """Velocity ``q/h`` where ``h >= eps``, desingularised below (Kurganov & Petrova 2007)::
-
-        u = sqrt(2) h q / sqrt(h^4 + max(h^4, eps^4))
-
-    which equals ``q/h`` at ``h = eps`` and goes to 0 like ``sqrt(2) h q / eps^2`` as ``h -> 0``
-    (continuous in ``h``, no jump at a dry threshold). ``eps = VELOCITY_DEPTH`` by default.
-
-    Why (issue 8): the former rule ``u = 0`` below ``DRY_DEPTH = 1e-10`` jumped there. A film
-    that crossed it inside a step flipped the upwind direction of its pair fluxes (``poster``:
-    the flat-system discharge ``H u`` of a 1e-10 m film is that of the whole column), so one
-    stage flooded it with momentum the first stage's CFL rate had not seen (Courant ~10 in the
-    next stage; ``poster`` + ``ssprk3`` on ``lake-emerged`` went negative, then non-finite).
-    With a continuous velocity that tends to 0 with ``h``, films count as nearly still in both
-    the fluxes and the CFL rate, at every stage. ``q = 0`` gives ``u = 0`` exactly (lake at
-    rest unchanged)."""
-    eps = VELOCITY_DEPTH if eps is None else eps
-    wet = h >= eps
-    h2 = h * h
-    thin = jnp.sqrt(2.0) * h * q / jnp.sqrt(h2 * h2 + eps**4)
-    return jnp.where(wet, _safe_divide(q, h, wet), thin)
-
-
 def fields(h, q, Z, g) -> Fields:
-    """``H = h + Z``, ``u`` from :func:`film_velocity` (``q/h`` from ``VELOCITY_DEPTH`` up),
-    ``q`` recomputed as ``h u`` below ``VELOCITY_DEPTH`` (so that every flux and the CFL rate see
-    the same film velocity; wetter particles keep their ``q`` bit for bit), ``c = sqrt(g h)``, and
+    """``H = h + Z``, ``u = q/h`` (0 below ``DRY_DEPTH``), ``c = sqrt(g h)``, and
     ``X = h / max(H, DRY_DEPTH)``: ``h/H`` wherever ``H >= DRY_DEPTH`` (always where ``Z > 0`` or
     the water is not a sub-``DRY_DEPTH`` film), 0 where ``h = 0``, and with a bounded gradient
     ``|dX/dZ| <= 1/DRY_DEPTH`` on films over ``Z = 0`` (where ``h/H`` itself jumps from 1 to 0)."""
     H = h + Z
-    u = film_velocity(h, q)
     return Fields(
         h=h,
-        q=jnp.where(h >= VELOCITY_DEPTH, q, h * u),
+        q=q,
         Z=Z,
         H=H,
-        u=u,
+        u=_safe_divide(q, h, h > DRY_DEPTH),
         c=_safe_sqrt(g * h),
         X=h / jnp.maximum(H, DRY_DEPTH),
     )

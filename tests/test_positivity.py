@@ -1,13 +1,12 @@
 """Positivity of every scheme and integrator at wet/dry fronts over topography (issue 8).
 
 SSP-RK2/RK3 are convex combinations of Euler steps taken with the step chosen at the first
-stage, so they keep ``h >= 0`` only if no Euler stage makes a near-dry particle much faster than
-the first stage's CFL rate allows. Before the desingularised film velocity
-(:func:`jaxsph.schemes.film_velocity`), ``poster`` with ``ssprk3`` on ``lake-emerged`` went
-negative at t = 13.8 and non-finite at t = 14.9 (N = 200), and ``ssprk2`` needed 4722 steps to
-t = 50 against 1192 for Euler. Before the drivers retried steps whose later stages break the
-CFL condition (:func:`jaxsph.solver.cfl_attempt`), ``poster`` + ``ssprk3`` went negative on the
-beach and the square-wave bottom below.
+stage, so they keep ``h >= 0`` only if every stage obeys the CFL condition under that step. At a
+wet/dry front one stage can accelerate a film far beyond what the first stage's rate saw
+(``poster`` on ``lake-emerged``: Courant ~11 in the second stage), so before the drivers retried
+such steps (:func:`jaxsph.solver.cfl_attempt`) ``poster`` with ``ssprk3`` on ``lake-emerged``
+went negative at t = 13.8 and non-finite at t = 14.9 (N = 200), and on the beach and the
+square-wave bottom below as well.
 """
 
 import numpy as np
@@ -102,5 +101,3 @@ def test_poster_emerged_lake_drifts_but_stays_positive(integrator):
     out = tracked("lake-emerged", "poster", integrator, 0.9, t_final=50.0, n=200)
     assert np.all(np.isfinite(np.asarray(out.state.h))) and float(out.t) == 50.0
     assert float(out.min_depth) >= 0.0
-    euler = tracked("lake-emerged", "poster", "euler", 0.9, t_final=50.0, n=200)
-    assert int(out.steps) <= 1.5 * int(euler.steps)  # films no longer set the step (4722 vs 1192 before)
