@@ -332,6 +332,7 @@ class Result:
     scene_def: Scene | None = field(default=None, repr=False)
     share: np.ndarray | None = None  # hydrodynamic share per particle at the end (Problem.share)
     status: Status | None = None  # the run's status (only non-fatal flags: a failed run raises)
+    rejected: int = 0  # CFL steps retried because a later stage broke the CFL condition
 
     @property
     def n(self) -> int:
@@ -468,7 +469,7 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
         compile_time=compile_time, times=out.times if save_every else np.zeros(0),
         history_h=hist_h, history_q=hist_q, scene_def=scene,
         share=None if model.scheme.share is None else problem.share(out.state),
-        status=Status(*(np.asarray(v) for v in out.status)),
+        status=Status(*(np.asarray(v) for v in out.status)), rejected=out.rejected,
     )
 
 

@@ -168,7 +168,8 @@ def _run(args) -> None:
 
     effects = describe(r.scene_spec.effects)
     print(f"{r.scene}: scheme {r.scheme}, weights {r.weights}, N = {r.n}, effects {effects}, t = {r.t:.6g} s, "
-          f"{r.steps} steps, {r.wall_time:.2f} s (+{r.compile_time:.2f} s compile){status}")
+          f"{r.steps} steps{f' (+{r.rejected} retried)' if r.rejected else ''}, {r.wall_time:.2f} s "
+          f"(+{r.compile_time:.2f} s compile){status}")
     if r.exact() is not None:
         print(f"L1 error of h against the exact solution: {r.l1_error():.4e}")
     if out is not None:
