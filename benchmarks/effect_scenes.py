@@ -59,7 +59,7 @@ def thacker_table(counts):
     print(f"{'scheme':12s} {'steps':>7s} {'min h':>10s} {'|dM|/M':>10s}")
     for scheme in schemes:
         p = jaxsph.setup("thacker", n, scheme=scheme)
-        s, t, steps, h_min, _ = track_depth(p.model, p.state0, p.params, 5 * p.scene.t_final)
+        s, t, steps, h_min = track_depth(p.model, p.state0, p.params, 5 * p.scene.t_final)[:4]
         m0 = float(np.sum(p.w * np.asarray(p.state0.h)))
         m1 = float(np.sum(p.w * np.asarray(s.h)))
         print(f"{scheme:12s} {int(steps):7d} {float(h_min):10.2e} {abs(m1 - m0) / m0:10.2e}")

@@ -37,7 +37,7 @@ def test_depth_stays_non_negative_and_finite(scheme, scene, jitter):
     """``min h`` over every step (``track_depth``), not only where ``integrate`` already
     refuses a negative depth (at the end of its chunks)."""
     p = jaxsph.setup(scene, 150, scheme=scheme, jitter=jitter, seed=5)
-    s, t, steps, h_min = track_depth(p.model, p.state0, p.params, 10.0)
+    s, t, steps, h_min = track_depth(p.model, p.state0, p.params, 10.0)[:4]
     assert float(t) == 10.0 and int(steps) > 10
     assert np.all(np.isfinite(np.asarray(s.h))) and np.all(np.isfinite(np.asarray(s.q)))
     assert float(h_min) >= 0.0
@@ -46,7 +46,7 @@ def test_depth_stays_non_negative_and_finite(scheme, scene, jitter):
 @pytest.mark.parametrize("integrator", ["ssprk2", "ssprk3"])
 def test_ritter_positive_with_runge_kutta(integrator):
     p = jaxsph.setup("dam-ritter", 200, jitter=0.4)
-    s, t, steps, h_min = track_depth(p.model, p.state0, p.params, p.scene.t_final, integrator=integrator)
+    s, t, steps, h_min = track_depth(p.model, p.state0, p.params, p.scene.t_final, integrator=integrator)[:4]
     h = np.asarray(s.h)
     assert np.all(np.isfinite(h)) and float(h_min) >= 0.0
     # ahead of the exact front x0 + 2 c t only a numerical precursor film remains

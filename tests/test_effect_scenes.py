@@ -81,7 +81,7 @@ def test_thacker_formula_solves_the_shallow_water_equations():
 @pytest.mark.parametrize("scheme", list(jaxsph.SCHEMES))
 def test_thacker_keeps_mass_and_positivity_over_five_periods(scheme):
     p = jaxsph.setup("thacker", 400, scheme=scheme)
-    s, t, steps, h_min, _ = track_depth(p.model, p.state0, p.params, 5 * p.scene.t_final)
+    s, t, steps, h_min = track_depth(p.model, p.state0, p.params, 5 * p.scene.t_final)[:4]
     assert float(t) == pytest.approx(5 * p.scene.t_final, rel=1e-14)
     assert float(h_min) >= 0.0 and np.all(np.isfinite(np.asarray(s.q)))
     m0, m1 = (float(np.sum(p.w * np.asarray(h))) for h in (p.state0.h, s.h))
