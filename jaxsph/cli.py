@@ -102,6 +102,8 @@ def _parser() -> argparse.ArgumentParser:
     study.add_argument("--out", default=None, help="write DIR/stability.csv and DIR/stability.md")
     study.add_argument("--schemes", default=None, help="comma-separated schemes (default: all)")
     study.add_argument("--integrators", default=None, help="comma-separated integrators (default: all)")
+    study.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                       help="processes running the cases (default: 2, or 1 on one core)")
     study.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -201,7 +203,7 @@ def _study(args) -> int:
         if not parent.is_dir() or not os.access(out if out.is_dir() else parent, os.W_OK | os.X_OK):
             raise JaxsphError(f"--out: cannot create or write the folder {str(out.resolve())!r}")
     rows = stability_study(quick=args.quick, schemes=args.schemes, integrators=args.integrators,
-                           progress=not args.quiet)
+                           progress=not args.quiet, workers=args.workers)
     if not rows:
         raise JaxsphError("the selection leaves no case to run")
     print(CRITERIA + "\n\n" + markdown_table(rows) + "\n\n" + summary(rows))

@@ -488,23 +488,50 @@ def plan(quick: bool = False, schemes=None, integrators=None, cases=CASES) -> li
     return runs
 
 
+def _run_job(job) -> "Row":
+    """One run in a worker process (a fresh interpreter: x64 as in the parent)."""
+    x64, index, quick, scheme, integrator = job
+    if x64:
+        jax.config.update("jax_enable_x64", True)
+    return run_case(CASES[index].sized(quick), scheme, integrator)
+
+
 def stability_study(quick: bool = False, schemes=None, integrators=None, progress: bool = True,
-                    cases=CASES) -> list:
+                    cases=CASES, workers: int = 1) -> list:
     """Run the stability study and return one :class:`Row` per (case, scheme, integrator).
 
     ``quick=True`` runs a small version of every case (about a minute on 2 cores);
     ``schemes``/``integrators`` (names or comma-separated strings) restrict the sweep.
+    ``workers > 1`` runs the built-in cases in that many processes (compilation, which
+    dominates, is single-threaded); rows come back in plan order either way.
     """
+    workers = int(workers)
+    if workers < 1:
+        raise JaxsphError(f"workers must be at least 1, got {workers}")
     runs = plan(quick, schemes, integrators, cases)
     bar = Progress(len(runs), label="stability", enabled=progress)
     rows = []
     total_steps = 0
-    for k, (case, scheme, integrator) in enumerate(runs):
-        bar.label = f"stability {case.name} {scheme} {integrator}"
-        bar.update(k, total_steps)
-        row = run_case(case, scheme, integrator)
-        total_steps += row.steps
-        rows.append(row)
+    if workers > 1 and cases is CASES and len(runs) > 1:
+        import concurrent.futures
+        import multiprocessing
+
+        index = {case.name: k for k, case in enumerate(CASES)}
+        x64 = bool(jax.config.jax_enable_x64)
+        jobs = [(x64, index[case.name], quick, scheme, integrator) for case, scheme, integrator in runs]
+        context = multiprocessing.get_context("spawn")  # no fork of a process that runs XLA
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+            for k, row in enumerate(pool.map(_run_job, jobs)):
+                total_steps += row.steps
+                rows.append(row)
+                bar.update(k + 1, total_steps)
+    else:
+        for k, (case, scheme, integrator) in enumerate(runs):
+            bar.label = f"stability {case.name} {scheme} {integrator}"
+            bar.update(k, total_steps)
+            row = run_case(case, scheme, integrator)
+            total_steps += row.steps
+            rows.append(row)
     bar.label = "stability"
     bar.update(len(runs), total_steps)
     bar.close()
