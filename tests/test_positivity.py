@@ -71,9 +71,11 @@ def min_depth(scene, scheme, integrator, cfl, t_final=T_FINAL, n=N):
 
 
 def _cases():
+    """Every scheme with the multi-stage integrators (Euler's positivity is covered for every
+    scheme by tests/test_conservation.py and tests/test_properties.py)."""
     for scene in SCENES:
         for scheme in SCHEMES:
-            for integrator in INTEGRATORS:
+            for integrator in ("ssprk2", "ssprk3"):
                 marks = ([pytest.mark.xfail(strict=True, reason="poster + ssprk3 at fronts over topography: open")]
                          if (scene, scheme, integrator) in OPEN else [])
                 yield pytest.param(scene, scheme, integrator, marks=marks)
