@@ -517,7 +517,7 @@ def stability_study(quick: bool = False, schemes=None, integrators=None, progres
         import multiprocessing
 
         index = {case.name: k for k, case in enumerate(CASES)}
-        x64 = bool(jax.config.jax_enable_x64)
+        x64 = bool(jax.config.read("jax_enable_x64"))
         jobs = [(x64, index[case.name], quick, scheme, integrator) for case, scheme, integrator in runs]
         context = multiprocessing.get_context("spawn")  # no fork of a process that runs XLA
         with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
