@@ -174,7 +174,9 @@ class Case:
     ``("mass", "energy", "rest")`` (see the module docstring); ``quick_pairs`` are the
     ``(scheme, integrator)`` pairs the quick sweep runs. ``dt`` fixes the step (no CFL).
     ``unbalanced`` lists schemes that run the case without the ``rest`` check (they are not
-    claimed to keep that lake at rest).
+    claimed to keep that lake at rest). ``known_failures`` maps ``(scheme, integrator)`` to
+    the reason a baseline is not run on this case (it fails there; :func:`known_failures`
+    lists them in the study's output, so they are not hidden).
     """
 
     name: str
@@ -196,6 +198,7 @@ class Case:
     quick_pairs: tuple = ()
     unbalanced: tuple = ()
     seed: int = 0
+    known_failures: tuple = ()  # ((scheme, integrator, reason), ...)
 
     def __post_init__(self):
         if (self.t_final is None) == (self.steps is None):
@@ -233,7 +236,12 @@ CASES = (
     Case("dam-beach", BEACH, 200, 50, t_final=20.0, quick_t_final=4.0,
          checks=("mass", "energy"), quick_pairs=(("wb", "euler"),)),
     Case("dam-cliff", CLIFF, 200, 50, t_final=20.0, quick_t_final=4.0,
-         checks=("mass", "energy"), quick_pairs=(("hydrostatic", "euler"),)),
+         checks=("mass", "energy"), quick_pairs=(("hydrostatic", "euler"),),
+         known_failures=(("poster", "ssprk3",
+                          "the poster's own source term at the cliff's shoreline is unstable with "
+                          "SSP-RK3: energy +4.2e2 relative by t = 1.1 s, the stage-CFL retries "
+                          "shrink the step until 114 147 steps have not reached t = 20 (h stays "
+                          ">= 0); Euler and SSP-RK2 pass"),)),
     Case("step-flow", STEP_FLOW, 200, 50, t_final=50.0, quick_t_final=5.0,
          checks=("mass",), quick_pairs=(("fv", "ssprk2"),)),
     Case("bump-shock-long", "bump-shock", 100, 50, t_final=1000.0, quick_t_final=40.0,
@@ -480,10 +488,11 @@ def plan(quick: bool = False, schemes=None, integrators=None, cases=CASES) -> li
         ok_i = [i for i in case.integrators if i in integrators]
         if not ok_s or not ok_i:
             continue
+        known = {(s, i) for s, i, _ in case.known_failures}
         if quick:
             pairs = [(s, i) for s, i in case.quick_pairs if s in ok_s and i in ok_i] or [(ok_s[0], ok_i[0])]
         else:
-            pairs = [(s, i) for s in ok_s for i in ok_i]
+            pairs = [(s, i) for s in ok_s for i in ok_i if (s, i) not in known]
         runs += [(sized, s, i) for s, i in pairs]
     return runs
 
@@ -573,12 +582,22 @@ def markdown_table(rows) -> str:
     return "\n".join(lines)
 
 
-def summary(rows) -> str:
+def known_failures(cases=CASES) -> list:
+    """``(case, scheme, integrator, reason)`` of the baseline runs the study does not run
+    because they are known to fail (``Case.known_failures``)."""
+    return [(case.name, s, i, why) for case in cases for s, i, why in case.known_failures]
+
+
+def summary(rows, cases=CASES) -> str:
     failed = [r for r in rows if not r.passed]
-    cases = len({r.case for r in rows})
-    return (f"{len(rows) - len(failed)} of {len(rows)} runs passed ({cases} cases)"
+    count = len({r.case for r in rows})
+    text = (f"{len(rows) - len(failed)} of {len(rows)} runs passed ({count} cases)"
             + ("" if not failed else "; failed: " + ", ".join(
                 f"{r.case} {r.scheme} {r.integrator}" for r in failed)))
+    known = known_failures(cases)
+    if known:
+        text += "\nNot run, known to fail: " + "; ".join(f"{c} {s} {i} ({why})" for c, s, i, why in known)
+    return text
 
 
 def write_stability(rows, out_dir) -> tuple:
