@@ -30,7 +30,7 @@ def test_quick_study_writes_the_table(tmp_path, capsys):
     assert {r["scheme"] for r in rows} == set(jaxsph.SCHEMES)
     assert {r["integrator"] for r in rows} == set(jaxsph.INTEGRATORS)
     failed = [r for r in rows if r["passed"] != "True"]
-    assert code == (1 if failed else 0), failed
+    assert not failed and code == 0, failed  # the acceptance: the quick study exits 0
     for r in rows:
         assert int(r["steps"]) > 0
         if r["passed"] == "True":
@@ -89,3 +89,14 @@ def test_study_errors_are_one_line(argv, message, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
+
+
+def test_known_failures_are_not_run_but_listed():
+    """The default plan leaves out the baseline runs known to fail, and the summary names them
+    with the reason (so a run that is not made is not silently a pass)."""
+    runs = {(case.name, s, i) for case, s, i in stability.plan()}
+    known = stability.known_failures()
+    assert known and all((c, s, i) not in runs for c, s, i, _ in known)
+    assert ("dam-cliff", "poster", "euler") in runs and ("dam-cliff", "wb", "ssprk3") in runs
+    text = stability.summary([])
+    assert "Not run, known to fail: dam-cliff poster ssprk3" in text
