@@ -61,7 +61,10 @@ def exact_rest_depth(Z, level, dtype=np.float64):
 
     ``level - Z`` rounded may miss the level by an ulp after adding ``Z`` back; nudging ``h`` by
     ulps fixes that, so a lake at rest starts at rest in floating point, not only in exact
-    arithmetic.
+    arithmetic. Not always possible: where every candidate ``h + Z`` is a rounding tie no
+    float ``h`` hits the level (about 9 % of random float64 beds, and some float32 ones; no
+    built-in float64 scene), and that particle keeps the nearest ``h``, one ulp off. Beds and
+    levels on a coarse binary grid (multiples of ``2^-30``, say) always have an exact ``h``.
     """
     Z = np.asarray(Z, dtype=dtype)
     level = dtype(level)
