@@ -135,21 +135,28 @@ def _api(code: str):
                           text=True, timeout=120)
 
 
-@pytest.mark.parametrize("options, message", [
+HANG_PRONE = [
     ("cfl=1e-320, t_final=0.1", "time stopped advancing in step 1"),
     ("cfl=1e-300, t_final=0.1", "would take about"),
     ("t_final=1e-320", "below the smallest normal float64"),
     ("t_final=1e300", "would take about"),
-])
-def test_runs_that_used_to_hang_end_with_one_error(options, message):
-    proc = _api(f"""
+]
+
+
+def test_runs_that_used_to_hang_end_with_one_error():
+    """All four in one fresh interpreter with a timeout (a hang fails the test, not CI)."""
+    calls = "\n".join(f"""
 try:
     jaxsph.simulate("dam-stoker", 40, {options})
+    print("ran")
 except jaxsph.JaxsphError as err:
-    print(err)
-""")
+    print(err)""" for options, _ in HANG_PRONE)
+    proc = _api(calls)
     assert proc.returncode == 0, proc.stderr
-    assert message in proc.stdout, proc.stdout
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == len(HANG_PRONE), proc.stdout
+    for (options, message), line in zip(HANG_PRONE, lines):
+        assert message in line, (options, line)
 
 
 def test_max_steps_caps_a_run():
