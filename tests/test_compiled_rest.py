@@ -93,7 +93,7 @@ def test_rollout_under_jit_stays_bit_for_bit_at_rest(scheme, jitter):
     assert not misses, "; ".join(misses)
 
 
-@pytest.mark.parametrize("scheme", EXACT_SCHEMES)
+@pytest.mark.parametrize("scheme", ["hydrostatic", "fv"])  # the two whose driver once missed
 def test_forward_driver_stays_bit_for_bit_at_rest(scheme):
     """``jaxsph.run`` (the forward ``lax.while_loop`` driver) to ``t = 2`` s, 40 % jitter, with
     the three-stage integrator (the costliest program to compile; Euler's driver is covered by

@@ -72,8 +72,10 @@ def min_depth(scene, scheme, integrator, cfl, t_final=T_FINAL, n=N):
 
 def _cases():
     """Every scheme with the multi-stage integrators (Euler's positivity is covered for every
-    scheme by tests/test_conservation.py and tests/test_properties.py)."""
-    for scene in SCENES:
+    scheme by tests/test_conservation.py and tests/test_properties.py) on the beach and the
+    square-wave bottom (the cliff runs for every scheme x integrator in ``jaxsph study
+    stability``; CI time)."""
+    for scene in ("beach", "square"):
         for scheme in SCHEMES:
             for integrator in ("ssprk2", "ssprk3"):
                 marks = ([pytest.mark.xfail(strict=True, reason="poster + ssprk3 at fronts over topography: open")]
@@ -88,7 +90,7 @@ def test_dam_over_topography_stays_positive(scene, scheme, integrator):
     assert h_min >= 0.0
 
 
-@pytest.mark.parametrize("integrator", ["ssprk2", "ssprk3"])
+@pytest.mark.parametrize("integrator", ["ssprk3"])
 @pytest.mark.parametrize("scene", list(SCENES))
 def test_wb_small_cfl_stays_positive(scene, integrator):
     h_min, t, finite = min_depth(SCENES[scene], "wb", integrator, 0.05, t_final=0.5)

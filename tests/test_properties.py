@@ -15,7 +15,8 @@ the comment above ``KNOWN_FAILURES``.
 Cost: a particle set fixes the compiled program (its neighbourhood is static), so each test
 builds its models once, on a fixed number of particles, and hypothesis draws the topography,
 the level, the state, the kernel width and the CFL number as *values* into them. The particle
-sets are the lattice and, per scheme, a 45 %-jittered set with its own seed.
+sets are, per scheme, a 45 %-jittered set with its own seed (the lattice is covered by
+tests/test_lake_at_rest.py).
 """
 
 from __future__ import annotations
@@ -169,7 +170,7 @@ def state_for(h, q):
 LAKE_STEPS = 5
 
 
-@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("layout", ["jittered"])  # the lattice: tests/test_lake_at_rest.py (CI time)
 @pytest.mark.parametrize("scheme", BALANCED)
 def test_lake_at_rest_is_exact(scheme, layout):
     m = model(scheme, layout)
