@@ -25,7 +25,8 @@ from .model import Model, Params, State, get_dtype, make_model
 from .particles import ParticleSet, check_count, check_seed, jittered, lattice
 from .scenes import Scene, call_user_code, get_scene
 from .schemes import DEFAULT_SCHEME, get_scheme
-from .solver import DEFAULT_MAX_STEPS, Rollout, check_cfl, check_dt, check_max_dt, integrate, rollout, warm_up
+from .solver import (DEFAULT_MAX_STEPS, Rollout, check_cfl, check_dt, check_max_dt, integrate, is_concrete,
+                     rollout, warm_up)
 from .status import Status
 from .weights import CORRECTIONS, FiniteVolumeParticles, KernelGradients, get_weights
 
@@ -33,10 +34,6 @@ DEFAULT_RATIO = 1.3
 DEFAULT_CFL = 0.9
 DEFAULT_PARTICLES = 200
 MAX_FRAMES = 100_000  # saved frames per run (save_every): far more than any plot or gauge needs
-
-
-def _is_concrete(x) -> bool:
-    return not isinstance(x, jax.core.Tracer)
 
 
 def check_state_layout(state, n: int, dtype) -> None:
@@ -85,7 +82,7 @@ def check_params(params: Params, n: int, datum_free: bool = False) -> None:
     if not (math.isfinite(width) and width > 0):
         raise JaxsphError(f"kernel width must be positive and finite, got {width}")
     for leaf in jax.tree_util.tree_leaves(params.effects):
-        if not _is_concrete(leaf):
+        if not is_concrete(leaf):
             continue
         values = np.asarray(leaf)
         if not np.all(np.isfinite(values)):
@@ -153,18 +150,18 @@ class Problem:
         state = self.state0 if state is None else state
         params = self.params if params is None else params
         check_state_layout(state, self.model.n, self.model.dtype)
-        if all(_is_concrete(v) for v in jax.tree_util.tree_leaves((state, params))):
+        if all(is_concrete(v) for v in jax.tree_util.tree_leaves((state, params))):
             check_state(state)
             check_params(params, self.model.n, self.model.scheme.datum_free)
             self.model.check_width(params.kernel_width)
         if "cfl" in options:
             check_cfl(options["cfl"])
-        if options.get("dt") is not None and _is_concrete(options["dt"]):
+        if options.get("dt") is not None and is_concrete(options["dt"]):
             check_dt(options["dt"])
         options.setdefault("max_dt", self.scene.max_dt)
         check_max_dt(options["max_dt"])
         out = rollout(self.model, state, params, n_steps, **options)
-        if check and _is_concrete(out.status.flags):
+        if check and is_concrete(out.status.flags):
             out.status.raise_if_failed("the rollout")
         return out
 

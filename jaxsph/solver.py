@@ -203,11 +203,12 @@ def initial_status(model: Model, state: State, params: Params, t0) -> st.Status:
     return st.merge(st.clean(model.dtype), jax.lax.stop_gradient(flags), t0, 0)
 
 
-def _is_concrete(x) -> bool:
+def is_concrete(x) -> bool:
+    """``x`` holds a value (not a tracer inside ``jit``/``grad``), so host checks can read it."""
     return not isinstance(x, jax.core.Tracer)
 
 
-def check_save_every(save_every) -> int:
+def check_save_steps(save_every) -> int:
     """A rollout's ``save_every``: a whole number of steps, 0 for no frames."""
     if isinstance(save_every, bool) or not float(save_every).is_integer() or int(save_every) < 0:
         raise JaxsphError(f"save_every must be a non-negative whole number of steps, got {save_every!r}")
@@ -226,8 +227,8 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     if isinstance(n_steps, bool) or not float(n_steps).is_integer() or int(n_steps) < 0:
         raise JaxsphError(f"number of steps must be a non-negative whole number, got {n_steps!r}")
     n_steps = int(n_steps)
-    save_every = check_save_every(save_every)
-    if dt is not None and _is_concrete(dt):
+    save_every = check_save_steps(save_every)
+    if dt is not None and is_concrete(dt):
         check_dt(dt)
     frozen = model.freeze(params)
     t0 = jnp.asarray(t0, model.dtype)
