@@ -21,7 +21,8 @@ from .effects import describe, initial_parameters
 from .fluxes import DEFAULT_FLUX
 from .integrators import DEFAULT_INTEGRATOR, get_integrator
 from .kernels import DEFAULT_KERNEL, get_kernel
-from .model import Model, Params, State, get_dtype, make_model
+from .model import Model, Params, State, check_order, get_dtype, make_model
+from .reconstruction import DEFAULT_LIMITER
 from .particles import ParticleSet, check_count, check_seed, jittered, lattice
 from .scenes import Scene, call_user_code, get_scene
 from .schemes import DEFAULT_SCHEME, get_scheme
@@ -251,17 +252,20 @@ def make_particles(scene: Scene, n_particles: int, jitter: float = 0.0, seed: in
 def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DEFAULT_SCHEME,
           kernel=DEFAULT_KERNEL, ratio: float = DEFAULT_RATIO, jitter: float = 0.0, seed: int = 0,
           flux=DEFAULT_FLUX, correction="m1", max_ratio: float | None = None, dtype="float64",
-          particles: ParticleSet | None = None, weights=None) -> Problem:
+          particles: ParticleSet | None = None, weights=None, order=1,
+          limiter=DEFAULT_LIMITER) -> Problem:
     """Discretise ``scene`` on ``n_particles`` interior particles.
 
     ``ratio = l / dx`` sets the kernel width ``l`` (``dx = L / N``); the neighbourhood is built
     for ``max_ratio`` (default ``ratio``), the widest kernel the problem will be asked to use.
     ``weights`` picks the pair-weight family ("sph", "fv", "fvpm" or a family value, see
     :mod:`jaxsph.weights`); by default the scheme's own on a lattice and "fvpm" in place of
-    kernel gradients on any other particle set.
+    kernel gradients on any other particle set. ``order=2`` reconstructs the pair states to the
+    pair midpoints with ``limiter`` ("minmod" or "vanalbada"; :mod:`jaxsph.reconstruction`),
+    for the schemes that have a second order (wb, hydrostatic, fv, naive).
     """
     scene = get_scene(scene)
-    get_scheme(scheme)
+    check_order(get_scheme(scheme), order, limiter)
     get_kernel(kernel)
     dtype = get_dtype(dtype)
     if correction not in CORRECTIONS:
@@ -291,7 +295,7 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
     model = make_model(particles, scheme, scene.left, scene.right, kernel=kernel,
                        max_width=max_ratio * dx, flux=flux, weights=weights, correction=correction,
                        topography_fn=lambda x: _call_scene(scene, "topography", x), g=scene.g, dtype=dtype,
-                       effects=scene.effects)
+                       effects=scene.effects, order=order, limiter=limiter)
     z, h0, q0 = _scene_arrays(scene, particles, dtype)
     state0 = State(jnp.asarray(h0, dtype), jnp.asarray(q0, dtype))
     params = Params(topography=jnp.asarray(z, dtype), kernel_width=jnp.asarray(ratio * dx, dtype),
@@ -328,6 +332,8 @@ class Result:
     history_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     scene_def: Scene | None = field(default=None, repr=False)
     share: np.ndarray | None = None  # hydrodynamic share per particle at the end (Problem.share)
+    order: int = 1  # spatial order (2: limited reconstruction, see jaxsph.reconstruction)
+    limiter: str | None = None  # the reconstruction's limiter (order 2)
     status: Status | None = None  # the run's status (only non-fatal flags: a failed run raises)
     rejected: int = 0  # CFL steps retried because a later stage broke the CFL condition
 
@@ -381,7 +387,7 @@ class Result:
             steps=np.int64(self.steps), residual=np.float64(self.residual),
             times=self.times, history_h=self.history_h, history_q=self.history_q,
             scene=self.scene, scheme=self.scheme, integrator=self.integrator, kernel=self.kernel,
-            weights=self.weights,
+            weights=self.weights, order=np.int64(self.order), limiter=str(self.limiter),
             ratio=np.float64(self.ratio), jitter=np.float64(self.jitter),
             effects=describe(self.scene_spec.effects),
         )
@@ -459,6 +465,7 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
         scene=scene.name, scheme=model.scheme.name,
         integrator=get_integrator(integrator).name,
         kernel=model.kernel.name, weights=model.weights.name, ratio=problem.ratio,
+        order=model.order, limiter=getattr(model.reconstruction.limiter, "name", None),
         jitter=model.particles.jitter, x=np.asarray(model.particles.x), w=problem.w,
         h=np.asarray(out.state.h, dtype=np.float64), q=np.asarray(out.state.q, dtype=np.float64),
         Z=np.asarray(problem.params.topography, dtype=np.float64), t=out.t, steps=out.steps,
@@ -476,7 +483,8 @@ def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme
              cfl: float = DEFAULT_CFL, dt: float | None = None, flux=DEFAULT_FLUX, correction="m1",
              steady_tol: float | None = None, save_every: float | None = None,
              progress: bool = False, dtype="float64", max_dt: float | None = None,
-             weights=None, max_steps: int = DEFAULT_MAX_STEPS) -> Result:
+             weights=None, max_steps: int = DEFAULT_MAX_STEPS, order=1,
+             limiter=DEFAULT_LIMITER) -> Result:
     """Simulate a named scene and return a :class:`Result`.
 
     Steady scenes run until the residual (see :mod:`jaxsph.solver`) falls below the scene's
@@ -489,7 +497,8 @@ def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme
     run's status found (:mod:`jaxsph.status`).
     """
     problem = setup(scene, n_particles, scheme=scheme, kernel=kernel, ratio=ratio, jitter=jitter,
-                    seed=seed, flux=flux, correction=correction, dtype=dtype, weights=weights)
+                    seed=seed, flux=flux, correction=correction, dtype=dtype, weights=weights,
+                    order=order, limiter=limiter)
     return run(problem, integrator=integrator, t_final=t_final, cfl=cfl, dt=dt,
                steady_tol=steady_tol, save_every=save_every, progress=progress, max_dt=max_dt,
                max_steps=max_steps)

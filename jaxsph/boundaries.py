@@ -22,6 +22,10 @@ outflow ``h_o`` ``h_o`` (``h_src`` if the ``q_src``                          sce
                 supercritical)
 =============== ========================= ================================== ===============
 
+Second order (:mod:`jaxsph.reconstruction`) also needs the ghosts' slopes: ``slope_parity``
+``(even, odd)`` multiplies the source particle's slopes of ``h``, ``H`` (even) and ``u`` (odd):
+``(-1, 1)`` at a wall (mirror image), ``(1, 1)`` periodic, ``(0, 0)`` at open boundaries.
+
 The wall mirrors the topography as well as the water: the reflected state is then the exact
 mirror image, so wall fluxes cancel pairwise (mass is conserved) and a lake at rest stays at
 rest next to the wall whatever the bottom does there. Open boundaries take the topography
@@ -69,6 +73,7 @@ class Wall:
 
     name = "wall"
     uses_scene_topography = False
+    slope_parity = (-1.0, 1.0)  # (h, H: even mirror image; u: odd) for second order
 
     def ghost(self, h_src, q_src, h_edge, q_edge, g):
         return h_src, -q_src
@@ -80,6 +85,7 @@ class Periodic:
 
     name = "periodic"
     uses_scene_topography = False
+    slope_parity = (1.0, 1.0)  # copies
 
     def ghost(self, h_src, q_src, h_edge, q_edge, g):
         return h_src, q_src
@@ -91,6 +97,7 @@ class Transmissive:
 
     name = "transmissive"
     uses_scene_topography = True
+    slope_parity = (0.0, 0.0)  # imposed ghost states: first order in the ghost layer
 
     def ghost(self, h_src, q_src, h_edge, q_edge, g):
         return h_src, q_src
@@ -106,6 +113,7 @@ class Inflow:
     depth: float | None = None
     name = "inflow"
     uses_scene_topography = True
+    slope_parity = (0.0, 0.0)  # imposed ghost states: first order in the ghost layer
 
     def __post_init__(self):
         object.__setattr__(self, "discharge", _finite("inflow", "discharge", self.discharge))
@@ -128,6 +136,7 @@ class Outflow:
     depth: float
     name = "outflow"
     uses_scene_topography = True
+    slope_parity = (0.0, 0.0)  # imposed ghost states: first order in the ghost layer
 
     def __post_init__(self):
         object.__setattr__(self, "depth", _positive_depth("outflow", self.depth))

@@ -30,7 +30,8 @@ from .kernels import Kernel, get_kernel
 from .neighbours import Neighbourhood, build, check_capacity
 from .operators import PairOperator
 from .particles import ParticleSet
-from .schemes import Fields, Scheme, Tendency, fields, get_scheme
+from .reconstruction import FirstOrder, geometry, get_reconstruction
+from .schemes import SCHEMES, Fields, Scheme, Tendency, fields, get_scheme
 from .weights import KernelGradients, get_weights
 
 
@@ -112,10 +113,15 @@ class Model:
     g: float = 9.81
     dtype: object = jnp.float64
     effects: tuple = ()
+    reconstruction: object = FirstOrder()  # jaxsph.reconstruction: FirstOrder() or Muscl(limiter)
 
     @property
     def n(self) -> int:
         return self.particles.n
+
+    @property
+    def order(self) -> int:
+        return self.reconstruction.order
 
     # -- parameter-dependent, time-independent -------------------------------------------
     def check_width(self, width) -> None:
@@ -220,12 +226,26 @@ class Model:
     def tendency(self, state: State, frozen: Frozen, t=0.0) -> Tendency:
         """``dh/dt``, ``dq/dt`` (plus a friction damping rate, if declared) and the CFL rate at
         the interior particles, at time ``t``."""
-        k = self.scheme.tendency(self.fields(state, frozen), frozen.operator, self.g, self.flux)
+        f = self.fields(state, frozen)
+        if self.reconstruction.order == 1:
+            k = self.scheme.tendency(f, frozen.operator, self.g, self.flux)
+        else:
+            pairs = self.reconstruction.pair_states(f, self.geometry, self.g)
+            k = self.scheme.tendency(f, frozen.operator, self.g, self.flux, pairs)
         if not self.effects:
             return k
         dh, dq, damping = total_terms(self.effects, frozen.effects, t, state,
                                       self.effect_fields(frozen), k.dh, k.dq)
         return Tendency(dh, dq, k.rate, damping)
+
+    @property
+    def geometry(self):
+        """Pair-midpoint geometry of the reconstruction (:func:`jaxsph.reconstruction.geometry`)."""
+        cached = self.__dict__.get("_geometry")
+        if cached is None:
+            cached = geometry(self.neighbourhood, self.left, self.right)
+            object.__setattr__(self, "_geometry", cached)
+        return cached
 
     def effect_fields(self, frozen: Frozen) -> EffectFields:
         """What effects read besides the state: interior positions, weights, topography, g."""
@@ -233,6 +253,17 @@ class Model:
         return EffectFields(x=jnp.asarray(self.particles.x, self.dtype),
                             w=frozen.operator.volumes,
                             Z=frozen.topography[K : K + n], g=self.g)
+
+
+def check_order(scheme: Scheme, order, limiter):
+    """The reconstruction for ``order`` and ``limiter``, refused where ``scheme`` has no such order."""
+    from .reconstruction import get_limiter
+    get_limiter(limiter)
+    reconstruction = get_reconstruction(order, limiter)
+    if reconstruction.order not in scheme.orders:
+        raise JaxsphError(f"scheme {scheme.name!r} has no order {reconstruction.order}; second order "
+                          f"exists for: {', '.join(n for n, s in SCHEMES.items() if 2 in s.orders)}")
+    return reconstruction
 
 
 def default_weights(scheme: Scheme, particles: ParticleSet):
@@ -288,14 +319,18 @@ def make_model(
     g: float = 9.81,
     dtype="float64",
     effects=(),
+    order=1,
+    limiter="minmod",
 ) -> Model:
     """Assemble a :class:`Model`; ``max_width`` is the largest kernel width it must support.
 
     ``weights`` is a weight family or its name (:mod:`jaxsph.weights`); ``None`` picks
     :func:`default_weights`. ``correction`` ("m1" or "none") applies to kernel-gradient weights.
+    ``order`` 2 reconstructs the pair states with ``limiter`` (:mod:`jaxsph.reconstruction`).
     """
     effects = check_effects(effects)
     scheme = get_scheme(scheme)
+    reconstruction = check_order(scheme, order, limiter)
     kernel = get_kernel(kernel)
     dtype = get_dtype(dtype)
     check_pair(left, right)
@@ -340,4 +375,5 @@ def make_model(
         g=float(g),
         dtype=dtype,
         effects=effects,
+        reconstruction=reconstruction,
     )

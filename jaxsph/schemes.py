@@ -149,6 +149,13 @@ def fields(h, q, Z, g) -> Fields:
     )
 
 
+def fields_from_reconstruction(h, H, u, g) -> Fields:
+    """:class:`Fields` of reconstructed ``h``, ``H``, ``u`` (:mod:`jaxsph.reconstruction`):
+    ``Z = H - h``, ``u`` set to 0 below ``DRY_DEPTH``, ``q = h u``, ``c``, ``X`` as in :func:`fields`."""
+    u = jnp.where(h > DRY_DEPTH, u, 0.0)
+    return Fields(h=h, q=h * u, Z=H - h, H=H, u=u, c=_safe_sqrt(g * h), X=h / jnp.maximum(H, DRY_DEPTH))
+
+
 def _rows(f, offsets: int, n: int):
     """Left and right values of the pairs ``(a, a + k)`` for each row ``k`` (``f``: any
     NamedTuple of per-particle arrays over the extended set, e.g. :class:`Fields`)."""
@@ -272,21 +279,46 @@ def _calm(f: Fields, film) -> Fields:
     return f._replace(h=jnp.where(film, 1.0, f.h), H=jnp.where(film, f.Z + 1.0, f.H))
 
 
-def wb(f: Fields, op: PairOperator, g, flux) -> Tendency:
-    calm = _calm(f, f.h <= FILM_DEPTH)
+def wb(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
+    film = f.h <= FILM_DEPTH
+    calm = _calm(f, film)
     mass, mom_l, mom_r, lam = [], [], [], []
-    for (L, R), (L_wet, R_wet) in zip(_rows(f, op.offsets, op.n), _rows(calm, op.offsets, op.n)):
+    rows = _rows(f, op.offsets, op.n)
+    m = op.n + op.offsets
+    films = [(film[:m], film[k : k + m]) for k in range(1, op.offsets + 1)]
+    for (L, R), (L_wet, R_wet), rec, sides in zip(rows, _rows(calm, op.offsets, op.n),
+                                                  pairs or [None] * len(rows), films):
         shore = jnp.minimum(L.h, R.h) <= FILM_DEPTH  # one side at most a film
         Lp, Rp = _local_frame(L_wet, R_wet)
-        wet, dry = _flat_inputs(Lp, Rp), _hydrostatic_inputs(L, R, g)
+        if rec is None:
+            Lr, Rr = Lp, Rp
+        else:  # the reconstructed states in the same frame (films: calm, unused)
+            z_ref = jnp.minimum(L.Z, R.Z)
+            Lr, Rr = (_frame_at(_calm(state, side), z_ref) for state, side in
+                      ((rec.left, sides[0]), (rec.right, sides[1])))
+        wet, dry = _flat_inputs(Lr, Rr), _hydrostatic_inputs(L, R, g)
         pair = jax.tree_util.tree_map(lambda d, w: jnp.where(shore, d, w), dry, wet)
         f_h, t_l, t_r, speed = _pair_terms(pair, g, flux)
-        x = jnp.where(shore, 1.0, upwind(f_h, Lp.X, Rp.X))
+        if rec is not None:  # F - P(H'_i) = (F - P(H'_i,ij)) + (P(H'_i,ij) - P(H'_i))
+            t_l = t_l + jnp.where(shore, 0.0, _pressure_change(Lr.H, Lp.H, g))
+            t_r = t_r + jnp.where(shore, 0.0, _pressure_change(Rr.H, Rp.H, g))
+        x = jnp.where(shore, 1.0, upwind(f_h, Lr.X, Rr.X))
         mass.append(x * f_h)
         mom_l.append(x * t_l)
         mom_r.append(x * t_r)
         lam.append(speed)
     return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
+
+
+def _frame_at(F: Fields, z_ref) -> Fields:
+    """``F`` measured from the datum ``z_ref``: ``H' = H - z_ref``, ``X' = h / H'``."""
+    big_h = F.H - z_ref
+    return F._replace(H=big_h, X=_safe_divide(F.h, big_h, big_h > 0))
+
+
+def _pressure_change(p_new, p_old, g):
+    """``P(p_new) - P(p_old) = g/2 (p_new - p_old)(p_new + p_old)``: exactly 0 for equal depths."""
+    return 0.5 * g * (p_new - p_old) * (p_new + p_old)
 
 
 def poster(f: Fields, op: PairOperator, g, flux) -> Tendency:
@@ -323,11 +355,13 @@ def poster(f: Fields, op: PairOperator, g, flux) -> Tendency:
     )
 
 
-def naive(f: Fields, op: PairOperator, g, flux) -> Tendency:
+def naive(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
     K, n = op.offsets, op.n
     mass, mom, dz_l, dz_r, lam = [], [], [], [], []
-    for L, R in _rows(f, K, n):
-        f_h, f_q, speed = physical_flux(L.h, L.u, R.h, R.u, g, flux)
+    rows = _rows(f, K, n)
+    for (L, R), rec in zip(rows, pairs or [None] * len(rows)):
+        Lr, Rr = (L, R) if rec is None else rec
+        f_h, f_q, speed = physical_flux(Lr.h, Lr.u, Rr.h, Rr.u, g, flux)
         mass.append(f_h)
         mom.append(f_q)
         dz_l.append(R.Z - L.Z)
@@ -340,10 +374,17 @@ def naive(f: Fields, op: PairOperator, g, flux) -> Tendency:
     )
 
 
-def hydrostatic(f: Fields, op: PairOperator, g, flux) -> Tendency:
+def hydrostatic(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
     mass, mom_l, mom_r, lam = [], [], [], []
-    for L, R in _rows(f, op.offsets, op.n):
-        f_h, t_l, t_r, speed = _pair_terms(_hydrostatic_inputs(L, R, g), g, flux)
+    rows = _rows(f, op.offsets, op.n)
+    for (L, R), rec in zip(rows, pairs or [None] * len(rows)):
+        if rec is None:
+            f_h, t_l, t_r, speed = _pair_terms(_hydrostatic_inputs(L, R, g), g, flux)
+        else:  # Audusse et al. (2004) section 4: the centred term g/2 (h_i + h_i,ij)(H_i,ij - H_i)
+            Lr, Rr = rec
+            f_h, t_l, t_r, speed = _pair_terms(_hydrostatic_inputs(Lr, Rr, g), g, flux)
+            t_l = t_l + 0.5 * g * (L.h + Lr.h) * (Lr.H - L.H)
+            t_r = t_r + 0.5 * g * (R.h + Rr.h) * (Rr.H - R.H)
         mass.append(f_h)
         mom_l.append(t_l - L.q * L.u)
         mom_r.append(t_r - R.q * R.u)
@@ -540,6 +581,8 @@ class Scheme:
     summary: str
     datum_free: bool = True  # uses differences of Z only: any datum, negative Z included
     share: Callable | None = None  # (fields, operator, g) -> per-particle reconstruction share
+    orders: tuple = (1, 2)  # spatial orders it supports (2: tendency(..., pairs) takes
+    #                         the midpoint states of jaxsph.reconstruction.Muscl)
 
 
 SCHEMES = {
@@ -547,7 +590,7 @@ SCHEMES = {
                  "well balanced on any particle set (wet/dry too); mass conservative"),
     "poster": Scheme("poster", poster, KernelGradients(),
                      "the poster's source term; balanced where Xbar exists (lattice), not on disordered particles",
-                     datum_free=False),
+                     datum_free=False, orders=(1,)),
     "naive": Scheme("naive", naive, KernelGradients(),
                     "physical HLL + pointwise source; not well balanced (error O(dx))"),
     "hydrostatic": Scheme("hydrostatic", hydrostatic, KernelGradients(),
@@ -555,7 +598,7 @@ SCHEMES = {
     "hydrodynamic": Scheme("hydrodynamic", hydrodynamic, KernelGradients(),
                            "fully well balanced: moving steady states (constant q and Bernoulli head) "
                            "exact; hydrostatic near Fr = 1 and at fronts; mass conservative",
-                           share=hydrodynamic_pairs),
+                           share=hydrodynamic_pairs, orders=(1,)),
     "fv": Scheme("fv", hydrostatic, Voronoi(),
                  "first-order finite volumes + hydrostatic reconstruction on the Voronoi cells"),
 }
