@@ -177,6 +177,38 @@ def thacker(x, t, h0, a, x_centre, g):
     return h, h * u
 
 
+def simple_wave(x, t, amplitude, length, h_ref, g, iterations=60):
+    """Right-going simple wave on a flat, periodic channel of length ``length``, before it breaks.
+
+    Initially ``h_0(x) = h_ref + amplitude sin(2 pi x / length)`` and ``u_0 = 2 (c_0 - c_ref)``
+    (``c = sqrt(g h)``), so that the left-going Riemann invariant ``u - 2 c = -2 c_ref`` is the
+    same everywhere. Then ``h`` is constant along the straight characteristics
+    ``x = xi + lambda(xi) t`` with ``lambda = u + c = 3 c_0(xi) - 2 c_ref`` (e.g. LeVeque 2002,
+    section 13.8), and ``h(x, t) = h_0(xi)`` with ``xi`` the root of
+    ``xi + lambda(xi) t - x = 0`` (mod ``length``), found by Newton's method (monotone while
+    ``1 + lambda'(xi) t > 0``, i.e. before the breaking time ``1 / max(-lambda')``)."""
+    x = np.asarray(x, dtype=np.float64)
+    k = 2.0 * np.pi / length
+    c_ref = np.sqrt(g * h_ref)
+
+    def depth(xi):
+        return h_ref + amplitude * np.sin(k * xi)
+
+    def speed(xi):
+        return 3.0 * np.sqrt(g * depth(xi)) - 2.0 * c_ref
+
+    def speed_slope(xi):
+        return 1.5 * np.sqrt(g / depth(xi)) * amplitude * k * np.cos(k * xi)
+
+    if t > 0 and 1.0 + t * np.min(speed_slope(np.linspace(0.0, length, 4097))) <= 0:
+        raise ValueError(f"the simple wave has broken before t = {t}")
+    xi = x - speed(x) * t
+    for _ in range(iterations):
+        xi = xi - (xi + speed(xi) * t - x) / (1.0 + speed_slope(xi) * t)
+    h = depth(xi)
+    return h, h * (2.0 * (np.sqrt(g * h) - c_ref))
+
+
 def gauss_legendre(fun, lo, hi, panels=64, order=10):
     """``int_lo^hi fun(s) ds`` by composite Gauss-Legendre quadrature, vectorised over ``lo``.
 

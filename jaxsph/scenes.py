@@ -34,7 +34,7 @@ import numpy as np
 
 from . import exact
 from ._errors import JaxsphError
-from .boundaries import Inflow, Outflow, Transmissive, Wall
+from .boundaries import Inflow, Outflow, Periodic, Transmissive, Wall
 from .effects import Manning, Rain, check_effects
 
 G = 9.81
@@ -226,6 +226,24 @@ def _thacker():
                         "datum_shift": h0}, gauges=(centre,))
 
 
+def _simple_wave():
+    """A smooth wave that steepens but has not broken yet: second order shows here."""
+    amplitude, length, h_ref = 0.05, 10.0, 1.0
+    breaking = 1.0 / (1.5 * np.sqrt(G / h_ref) * amplitude * 2.0 * np.pi / length)
+
+    def initial(x, Z, dtype=np.float64):
+        h, q = exact.simple_wave(x, 0.0, amplitude, length, h_ref, G)
+        return h.astype(dtype), q.astype(dtype)
+
+    def solution(x, Z, t):
+        return exact.simple_wave(x, t, amplitude, length, h_ref, G)
+
+    return Scene("simple-wave", f"smooth right-going simple wave, periodic flat channel, "
+                 f"h = 1 + 0.05 sin(2 pi x / 10), t = 2 s (breaks at {breaking:.2f} s)",
+                 (0.0, length), flat, initial, Periodic(), Periodic(), "unsteady", 2.0, solution,
+                 notes={"amplitude": amplitude, "h_ref": h_ref, "breaking_time": float(breaking)})
+
+
 _HC2 = (4.0 / G) ** (1.0 / 3.0)  # critical depth of q = 2
 
 
@@ -361,6 +379,7 @@ SCENES = {
         _dam("dam-ritter-manning", "Ritter's dam break with Manning friction n = 0.01 (no exact "
              "solution)", 0.005, 0.0, effects=(Manning(0.01),)),
         _thacker(),
+        _simple_wave(),
         _macdonald("macdonald-sub", "MacDonald subcritical channel, Manning n = 0.033, q = 2",
                    2.0, 0.033, *_gauss_bump(0.5, 16.0),
                    left=lambda h: Inflow(2.0), right=lambda h: Outflow(float(h(1000.0)))),

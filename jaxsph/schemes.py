@@ -355,12 +355,24 @@ def poster(f: Fields, op: PairOperator, g, flux) -> Tendency:
     )
 
 
+def _reconstructed(rec, L: Fields, R: Fields):
+    """The pair's reconstructed states where both particles are wet (deeper than
+    ``FILM_DEPTH``), else the particle states: shoreline pairs stay first order, so that a
+    dry bank's extrapolated free surface never opens a pair to water that first order keeps
+    at rest (an emerged lake stays exact)."""
+    if rec is None:
+        return L, R
+    wet = jnp.minimum(L.h, R.h) > FILM_DEPTH
+    return tuple(jax.tree_util.tree_map(lambda a, b: jnp.where(wet, a, b), r, p)
+                 for r, p in ((rec.left, L), (rec.right, R)))
+
+
 def naive(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
     K, n = op.offsets, op.n
     mass, mom, dz_l, dz_r, lam = [], [], [], [], []
     rows = _rows(f, K, n)
     for (L, R), rec in zip(rows, pairs or [None] * len(rows)):
-        Lr, Rr = (L, R) if rec is None else rec
+        Lr, Rr = _reconstructed(rec, L, R)
         f_h, f_q, speed = physical_flux(Lr.h, Lr.u, Rr.h, Rr.u, g, flux)
         mass.append(f_h)
         mom.append(f_q)
@@ -381,7 +393,7 @@ def hydrostatic(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
         if rec is None:
             f_h, t_l, t_r, speed = _pair_terms(_hydrostatic_inputs(L, R, g), g, flux)
         else:  # Audusse et al. (2004) section 4: the centred term g/2 (h_i + h_i,ij)(H_i,ij - H_i)
-            Lr, Rr = rec
+            Lr, Rr = _reconstructed(rec, L, R)
             f_h, t_l, t_r, speed = _pair_terms(_hydrostatic_inputs(Lr, Rr, g), g, flux)
             t_l = t_l + 0.5 * g * (L.h + Lr.h) * (Lr.H - L.H)
             t_r = t_r + 0.5 * g * (R.h + Rr.h) * (Rr.H - R.H)
