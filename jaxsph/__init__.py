@@ -10,6 +10,7 @@ problem requested while x64 is off is refused, not silently run in float32.
 
 from . import status
 from ._errors import JaxsphError
+from .accuracy_cost import accuracy_cost_study
 from .api import Problem, Result, check_params, check_state, run, setup, simulate
 from .boundaries import Inflow, Outflow, Periodic, Transmissive, Wall
 from .budget import WaterBudget, water_budget
@@ -30,7 +31,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "EFFECTS", "FLUXES", "INTEGRATORS", "KERNELS", "SCENES", "SCHEMES", "WEIGHTS",
-    "Chezy", "DarcyWeisbach", "EffectFields", "ExplicitRK", "FiniteVolumeParticles", "Inflow",
+    "Chezy", "DarcyWeisbach", "accuracy_cost_study", "EffectFields", "ExplicitRK", "FiniteVolumeParticles", "Inflow",
     "JaxsphError", "Kernel", "KernelGradients", "Manning", "Model", "Outflow", "ParticleSet", "Params", "Periodic", "Problem", "Rain",
     "Result", "Rollout", "Scene", "State", "Status", "Term", "Transmissive", "Voronoi", "Wall", "WaterBudget",
     "check_params", "check_state", "enable_x64", "from_positions", "get_kernel", "get_scene", "get_scheme",

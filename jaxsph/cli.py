@@ -96,12 +96,25 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
 
     study = sub.add_parser("study", help="run a study (stability: adversarial cases, every scheme "
-                                         "x integrator)")
-    study.add_argument("study", metavar="STUDY", help="which study: stability")
-    study.add_argument("--quick", action="store_true", help="a small version of every case (about a minute)")
-    study.add_argument("--out", default=None, help="write DIR/stability.csv and DIR/stability.md")
+                                         "x integrator; accuracy-cost: errors against wall time)")
+    study.add_argument("study", metavar="STUDY", help="which study: stability or accuracy-cost")
+    study.add_argument("--quick", action="store_true", help="a small version (about a minute)")
+    study.add_argument("--out", default=None, help="write the study's files to folder DIR "
+                       "(stability: stability.csv, stability.md; accuracy-cost: runs.csv, orders.md, "
+                       "work-precision.png)")
     study.add_argument("--schemes", default=None, help="comma-separated schemes (default: all)")
-    study.add_argument("--integrators", default=None, help="comma-separated integrators (default: all)")
+    study.add_argument("--integrators", default=None, help="comma-separated integrators (default: all; "
+                       "accuracy-cost: Euler and SSP-RK3 at first order, SSP-RK3 at second)")
+    study.add_argument("--scenes", default=None, help="accuracy-cost: comma-separated scenes with exact "
+                       "solutions (default: bump-subcritical, bump-transcritical, dam-stoker, thacker, simple-wave)")
+    study.add_argument("--sizes", default=None, help="accuracy-cost: comma-separated particle counts (default 50,100,200)")
+    study.add_argument("--orders", default=None, help="accuracy-cost: comma-separated spatial orders (default 1,2)")
+    study.add_argument("--limiters", default=None, help="accuracy-cost: limiters of order 2 (default minmod)")
+    study.add_argument("--weights", default=None, help="accuracy-cost: comma-separated pair weights "
+                       "(default: each scheme's own)")
+    study.add_argument("--jitters", default=None, help="accuracy-cost: comma-separated jitters (default 0)")
+    study.add_argument("--ratios", default=None, help="accuracy-cost: comma-separated kernel ratios l/dx (default 1.3)")
+    study.add_argument("--repeats", type=int, default=3, help="accuracy-cost: timed runs per point (median; default 3)")
     study.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                        help="processes running the cases (default: 2, or 1 on one core)")
     study.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -184,11 +197,51 @@ def _run(args) -> None:
         print(f"wrote {plot}")
 
 
-STUDIES = ("stability",)
+STUDIES = ("stability", "accuracy-cost")
+ACCURACY_ONLY = ("scenes", "sizes", "orders", "limiters", "weights", "jitters", "ratios")
+
+
+def _items(text, kind=str, option=""):
+    """A comma-separated option as a tuple of ``kind`` (None stays None)."""
+    if text is None:
+        return None
+    try:
+        values = tuple(kind(v.strip()) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise JaxsphError(f"--{option}: cannot read {text!r} as comma-separated {kind.__name__} values") from None
+    if not values:
+        raise JaxsphError(f"--{option}: empty list")
+    return values
+
+
+def _accuracy_cost(args) -> int:
+    """``jaxsph study accuracy-cost``: the sweep, its tables and (with --out) its files."""
+    from .accuracy_cost import (DEFAULT_SCENES, DEFAULT_SCHEMES, DEFAULT_SIZES, QUICK_SCHEMES,
+                                accuracy_cost_study, default_methods, orders_markdown, pairs_table,
+                                write_accuracy_cost)
+
+    schemes = _items(args.schemes, option="schemes") or (QUICK_SCHEMES if args.quick else DEFAULT_SCHEMES)
+    methods = default_methods(schemes, orders=_items(args.orders, int, "orders") or (1, 2),
+                              integrators=_items(args.integrators, option="integrators"),
+                              limiters=_items(args.limiters, option="limiters") or ("minmod",))
+    weights = tuple(None if w in ("default", "own") else w
+                    for w in (_items(args.weights, option="weights") or ("default",)))
+    rows = accuracy_cost_study(_items(args.scenes, option="scenes") or DEFAULT_SCENES, methods,
+                               _items(args.sizes, int, "sizes") or DEFAULT_SIZES, weights=weights,
+                               jitters=_items(args.jitters, float, "jitters") or (0.0,),
+                               ratios=_items(args.ratios, float, "ratios") or (1.3,),
+                               repeats=args.repeats, quick=args.quick, progress=not args.quiet)
+    print("Observed orders of the L1 error of h (least squares over N):\n\n" + orders_markdown(rows))
+    print("\n(L1 error of h, warm wall time) per method and N:\n" + pairs_table(rows))
+    if args.out is not None:
+        for path in write_accuracy_cost(rows, args.out):
+            print(f"wrote {path}")
+    return 0
 
 
 def _study(args) -> int:
-    """``jaxsph study stability``: print the table, write the files, exit 1 if a run failed."""
+    """``jaxsph study stability`` (print the table, write the files, exit 1 if a run failed) or
+    ``jaxsph study accuracy-cost``."""
     if args.study not in STUDIES:
         raise JaxsphError(f"unknown study {args.study!r}; choose one of: {', '.join(STUDIES)}")
     from .stability import CRITERIA, markdown_table, stability_study, summary, write_stability
@@ -202,6 +255,11 @@ def _study(args) -> int:
         parent = out.resolve().parent
         if not parent.is_dir() or not os.access(out if out.is_dir() else parent, os.W_OK | os.X_OK):
             raise JaxsphError(f"--out: cannot create or write the folder {str(out.resolve())!r}")
+    if args.study == "accuracy-cost":
+        return _accuracy_cost(args)
+    given = [name for name in ACCURACY_ONLY if getattr(args, name) is not None]
+    if given:
+        raise JaxsphError(f"--{given[0]} applies to the accuracy-cost study only")
     rows = stability_study(quick=args.quick, schemes=args.schemes, integrators=args.integrators,
                            progress=not args.quiet, workers=args.workers)
     if not rows:

@@ -163,6 +163,37 @@ def plot_convergence(rows, path=None, title=None) -> Figure:
     return _save(fig, path)
 
 
+def plot_work_precision(rows, path=None, title=None) -> Figure:
+    """Work-precision: L1 error of ``h`` against warm wall time (log-log), one line per method
+    (in N order, labelled with its smallest and largest N), one panel per scene. ``rows``: the
+    dicts of :func:`jaxsph.accuracy_cost.accuracy_cost_study`."""
+    if not rows:
+        raise JaxsphError("plot_work_precision needs at least one row")
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    cols = min(3, len(scenes))
+    nrows = math.ceil(len(scenes) / cols)
+    fig, axes = _figure(nrows, cols, (5.6 * cols, 4.4 * nrows))
+    for ax, scene in zip(axes.flat, scenes):
+        mine = [r for r in rows if r["scene"] == scene]
+        for variant, group in _groups(mine, ("method", "weights", "jitter", "ratio")).items():
+            group = sorted(group, key=lambda r: r["n"])
+            method, weights, jitter, ratio = variant
+            extra = "" if jitter == 0 else f", jitter {jitter:g}"
+            dashed = "--" if group[0]["order"] == 1 else "-"
+            ax.plot([r["wall_s"] for r in group], [r["l1_h"] for r in group], "o" + dashed, ms=4,
+                    label=f"{method}{extra}")
+            ax.annotate(f"N={group[-1]['n']}", (group[-1]["wall_s"], group[-1]["l1_h"]),
+                        fontsize="x-small", xytext=(3, 3), textcoords="offset points")
+        ax.set(xscale="log", yscale="log", xlabel="warm wall time [s] (median)",
+               ylabel="L1 error in h [m]", title=scene)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize="x-small")
+    for ax in list(axes.flat)[len(scenes):]:
+        ax.set_visible(False)
+    fig.suptitle(title or "what accuracy costs in time (dashed: first order, solid: second order)")
+    return _save(fig, path)
+
+
 def _departure(row):
     """``max(|max_dH|, |max_q|)``; NaN if either is (Python's ``max`` may drop a NaN)."""
     return float(np.max(np.abs([row["max_dH"], row["max_q"]])))

@@ -1,0 +1,137 @@
+"""Second order in space (:mod:`jaxsph.reconstruction`): observed orders against exact solutions,
+no new oscillations at shocks, lakes at rest still exact, ghost slopes by boundary parity.
+
+Orders are least-squares slopes of ``log L1(h)`` between two particle counts on the lattice; the
+bounds are the acceptance bounds of the issue (1.7 on bump-subcritical, 1.5 on the smooth
+unsteady simple wave). Lakes at rest are compared bit for bit with the initial state.
+"""
+
+import numpy as np
+import pytest
+
+import jaxsph
+from conftest import run_steps
+from test_lake_at_rest import LAKES, assert_exactly_at_rest, lake_errors
+
+
+def total_variation(h):
+    return float(np.sum(np.abs(np.diff(h))))
+
+
+def order(scene, scheme, limiter, sizes, integrator="ssprk3", t_final=None):
+    errors = [jaxsph.simulate(scene, n, scheme=scheme, order=2, limiter=limiter, integrator=integrator,
+                              t_final=t_final).l1_error() for n in sizes]
+    return float(np.log(errors[0] / errors[1]) / np.log(sizes[1] / sizes[0])), errors
+
+
+@pytest.mark.parametrize("scheme, limiter, sizes", [("hydrostatic", "vanalbada", (200, 400)),
+                                                    ("fv", "minmod", (200, 400)),
+                                                    ("wb", "minmod", (100, 200))])
+def test_second_order_on_the_subcritical_bump(scheme, limiter, sizes):
+    """To t = 250 s, past the time the steady state is reached (about 215 s at N = 200 and 400;
+    with minmod the residual of some runs then stalls above the scene's tolerance instead of
+    reaching it). wb runs at N = 100 -> 200 here for time; N = 200 -> 400 is in the study."""
+    observed, errors = order("bump-subcritical", scheme, limiter, sizes, t_final=250.0)
+    first = jaxsph.simulate("bump-subcritical", sizes[1], scheme=scheme).l1_error()
+    assert observed >= 1.7, (observed, errors)
+    assert errors[1] < first / 5  # and far more accurate than first order at the same N
+
+
+@pytest.mark.parametrize("scheme, limiter", [("wb", "vanalbada"), ("hydrostatic", "minmod")])
+def test_second_order_on_the_smooth_simple_wave(scheme, limiter):
+    observed, errors = order("simple-wave", scheme, limiter, (100, 200), integrator="ssprk3")
+    assert observed >= 1.5, (observed, errors)
+
+
+def test_simple_wave_reference_solves_the_equations():
+    """The characteristic solution satisfies both equations to the finite-difference truncation
+    error: residuals fall by about 4 when the difference steps halve."""
+    from jaxsph.exact import simple_wave
+
+    def residual(dx):
+        x = np.arange(0.0, 10.0, dx)
+        dt = dx / 10
+        h, q = simple_wave(x, 2.0, 0.05, 10.0, 1.0, 9.81)
+        hp, qp = simple_wave(x, 2.0 + dt, 0.05, 10.0, 1.0, 9.81)
+        hm, qm = simple_wave(x, 2.0 - dt, 0.05, 10.0, 1.0, 9.81)
+        ddx = lambda f: (np.roll(f, -1) - np.roll(f, 1)) / (2 * dx)  # noqa: E731
+        mass = (hp - hm) / (2 * dt) + ddx(q)
+        momentum = (qp - qm) / (2 * dt) + ddx(q * q / h + 9.81 * h * h / 2)
+        return max(np.abs(mass).max(), np.abs(momentum).max())
+
+    coarse, fine = residual(0.02), residual(0.01)
+    assert fine < coarse / 3.5 and fine < 1e-4
+
+
+@pytest.mark.parametrize("scheme", ["wb", "hydrostatic", "fv"])
+@pytest.mark.parametrize("limiter", ["minmod", "vanalbada"])
+def test_no_new_oscillations_in_the_dam_break(scheme, limiter):
+    first = jaxsph.simulate("dam-stoker", 200, scheme=scheme, integrator="ssprk2")
+    second = jaxsph.simulate("dam-stoker", 200, scheme=scheme, integrator="ssprk2", order=2, limiter=limiter)
+    assert total_variation(second.h) <= total_variation(first.h) + 1e-12
+    assert second.l1_error() < first.l1_error()
+
+
+@pytest.mark.parametrize("scheme", ["hydrostatic", "fv"])
+def test_no_overshoot_at_the_hydraulic_jump(scheme):
+    """bump-shock with minmod: downstream of the jump the depth never exceeds the outflow depth
+    (an overshoot there is the oscillation a limiter must prevent), and the total variation
+    stays below that of the exact solution. It does exceed first order's (by 2.6e-3 for
+    hydrostatic at N = 200): the pre-jump minimum is deeper, closer to the exact one. van Albada
+    does overshoot here (by 3e-4 to 1.1e-3 m) and never settles: README, "Second order"."""
+    r = jaxsph.simulate("bump-shock", 200, scheme=scheme, integrator="ssprk2", order=2, limiter="minmod")
+    exact_h = r.exact()[0]
+    jump = int(np.argmax(np.diff(r.h)))
+    assert np.max(r.h[jump + 1 :]) <= r.scene_spec.notes["outflow_depth"] + 1e-12
+    assert total_variation(r.h) <= total_variation(exact_h) + 1e-12
+    assert r.l1_error() < jaxsph.simulate("bump-shock", 200, scheme=scheme, integrator="ssprk2").l1_error()
+
+
+@pytest.mark.parametrize("scheme", ["wb", "hydrostatic", "fv"])
+@pytest.mark.parametrize("limiter", ["minmod", "vanalbada"])
+@pytest.mark.parametrize("jitter", [0.0, 0.4])
+def test_lake_at_rest_exact_at_second_order(scheme, limiter, jitter):
+    for scene in LAKES:
+        p = jaxsph.setup(scene, 80, scheme=scheme, jitter=jitter, seed=2, order=2, limiter=limiter)
+        h, q, _ = run_steps(p, 500, integrator="ssprk3")
+        dH, dq, wet = lake_errors(p, h, q)
+        assert dH == 0.0 and dq == 0.0, (scene, dH, dq)
+        assert_exactly_at_rest(p, h, q)
+        if scene == "lake-emerged":
+            assert (~wet).sum() > 0
+
+
+def test_ghost_slopes_follow_the_boundary_parity():
+    """Wall ghosts carry the mirrored slopes (h, H even: sign flips; u odd: kept), periodic ghosts
+    copies, open boundaries zero."""
+    for scene, even, odd in [("dam-stoker", -1.0, 1.0), ("simple-wave", 1.0, 1.0), ("bump-subcritical", 0.0, 0.0)]:
+        p = jaxsph.setup(scene, 40, order=2, scheme="hydrostatic")
+        model = p.model
+        state = jaxsph.State(p.state0.h + 0.01 * np.sin(np.asarray(model.particles.x)) + 0.02,
+                             p.state0.q + 0.03 * np.cos(np.asarray(model.particles.x)))
+        f = model.fields(state, model.freeze(p.params))
+        s = model.reconstruction.slopes(f, model.geometry)
+        K = model.neighbourhood.offsets
+        nb = model.neighbourhood
+        for field, factor in ((s.h, even), (s.H, even), (s.u, odd)):
+            field = np.asarray(field)
+            inner = field[K : K + model.n]
+            np.testing.assert_array_equal(field[:K], factor * inner[nb.left_source])
+            np.testing.assert_array_equal(field[K + model.n :], factor * inner[nb.right_source])
+            assert np.any(inner != 0)
+
+
+def test_order_two_refused_where_it_does_not_exist():
+    for scheme in ("poster", "hydrodynamic"):
+        with pytest.raises(jaxsph.JaxsphError, match="has no order 2"):
+            jaxsph.setup("dam-stoker", 20, scheme=scheme, order=2)
+    with pytest.raises(jaxsph.JaxsphError, match="unknown order 3"):
+        jaxsph.setup("dam-stoker", 20, order=3)
+    with pytest.raises(jaxsph.JaxsphError, match="unknown limiter 'superbee'"):
+        jaxsph.setup("dam-stoker", 20, order=2, limiter="superbee")
+
+
+def test_first_order_unchanged_by_the_reconstruction_plumbing():
+    """order=1 is the first-order scheme: no pair states are built."""
+    p = jaxsph.setup("dam-stoker", 40)
+    assert p.model.order == 1 and p.model.reconstruction.pair_states(None, None, 9.81) is None
