@@ -112,9 +112,6 @@ LAKE_COLUMNS = [("scene", "scene", "{}"), ("particles", "particles", "{}"),
                 ("max_dH", "max|H-H0|", "{:.2e}"),
                 ("max_q", "max|q|", "{:.2e}"), ("dry_kept", "dry kept", "{}"),
                 ("steps", "steps", "{}"), ("wall_time", "wall [s]", "{:.2f}")]
-COST_COLUMNS = [("scheme", "scheme", "{}"), ("n", "N", "{}"), ("l1", "L1 error h", "{:.3e}"),
-                ("steps", "steps", "{}"), ("wall_time", "wall [s]", "{:.3f}")]
-
 
 def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> dict:
     """Reproduce the poster's experiments and write figures, an animation and tables to ``out``.
@@ -127,7 +124,9 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
     2. lakes at rest (immersed, emerged) on uniform and 40 %-jittered particles, all schemes,
        run for 20 s, with the default weights and, jittered, with kernel gradients (the
        poster's own setting);
-    3. what accuracy costs in time: bump-subcritical at N = n/4 .. 2n, schemes wb and fv;
+    3. what accuracy costs in time (:func:`jaxsph.accuracy_cost_study`): bump-subcritical and
+       dam-stoker at N = n/4, n/2, n with naive, wb and fv at first order and wb, fv at second
+       order, written to ``out/accuracy-cost/``;
     4. an animation of the shock case spinning up from rest.
     """
     from . import plotting
@@ -159,26 +158,30 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
                                   out / f"{row['scene']}-jittered-{row['scheme']}-{row['weights']}.png")
     plotting.plot_lake_errors(lakes, out / "lake-at-rest-errors.png")
 
-    sizes = sorted({max(20, n // 4), max(20, n // 2), n, 2 * n})
-    cost = accuracy_study(("bump-subcritical",), ("wb", "fv"), sizes, progress=progress)
-    plotting.plot_convergence(cost, out / "accuracy-cost.png")
+    from .accuracy_cost import Method, accuracy_cost_study, orders_markdown, pairs_table, write_accuracy_cost
+
+    sizes = sorted({max(20, n // 4), max(20, n // 2), n})
+    methods = [Method("naive", 1, "euler"), Method("wb", 1, "euler"), Method("fv", 1, "euler"),
+               Method("wb", 2, "ssprk3"), Method("fv", 2, "ssprk3")]
+    cost = accuracy_cost_study(("bump-subcritical", "dam-stoker"), methods, sizes, repeats=3,
+                               progress=progress)
+    cost_files = write_accuracy_cost(cost, out / "accuracy-cost")
 
     movie = simulate("bump-shock", n, save_every=10.0, progress=progress)
     plotting.animate(movie, out / "bump-shock-spinup.gif")
 
     _write_csv(out / "steady.csv", steady, [k for k, _, _ in STEADY_COLUMNS])
     _write_csv(out / "lake-at-rest.csv", lakes, [k for k, _, _ in LAKE_COLUMNS])
-    _write_csv(out / "accuracy-cost.csv", cost, [k for k, _, _ in COST_COLUMNS])
 
-    orders = observed_orders(cost)
     echo("\nSteady flows over the bump (from the lake at rest to steady state):")
     echo(format_table(steady, STEADY_COLUMNS))
     echo("\nLakes at rest, t = 20 s (max|H-H0| over wet particles; 0 means exactly 0):")
     echo(format_table(lakes, LAKE_COLUMNS))
-    echo("\nWhat accuracy costs in time, bump-subcritical (wall time excludes compilation):")
-    echo(format_table(cost, COST_COLUMNS))
-    echo("observed order: " + ", ".join(f"{s} {o:.2f}" for (_, s), o in orders.items()))
+    echo("\nWhat accuracy costs in time (jaxsph study accuracy-cost; warm wall time, median of 3):")
+    echo(orders_markdown(cost))
+    echo(pairs_table(cost))
+    echo("files: " + ", ".join(str(p.relative_to(out)) for p in cost_files))
     files = sorted(p.name for p in out.iterdir())
     echo(f"\nwrote {len(files)} files to {out}/: {', '.join(files)}")
     echo(f"demo finished in {time.perf_counter() - start:.1f} s")
-    return {"steady": steady, "lakes": lakes, "cost": cost, "orders": orders, "out": os.fspath(out)}
+    return {"steady": steady, "lakes": lakes, "cost": cost, "out": os.fspath(out)}

@@ -42,7 +42,7 @@ def execute(name, monkeypatch):
     return namespace
 
 
-@pytest.mark.parametrize("name", ["quickstart.ipynb", "calibration.ipynb"])
+@pytest.mark.parametrize("name", ["quickstart.ipynb", "calibration.ipynb", "accuracy_cost.ipynb"])
 def test_notebook_is_saved_clean(name):
     nb = load(name)
     kinds = {c["cell_type"] for c in nb["cells"]}
@@ -85,3 +85,15 @@ def test_calibration(monkeypatch):
     fitted, true, start = (list(map(float, ns[k])) for k in ("fitted_theta", "true_theta", "start_theta"))
     for f, t, s in zip(fitted, true, start):
         assert abs(f - t) < 0.5 * abs(s - t)
+
+
+def test_accuracy_cost(monkeypatch):
+    ns = execute("accuracy_cost.ipynb", monkeypatch)
+    assert ns["SIZES"] == (15, 30, 60)
+    rows = ns["rows"]
+    assert len(rows) == len(ns["SCENES"]) * len(ns["METHODS"]) * 3
+    assert set(ns["cheapest"]) == set(ns["SCENES"])
+    # on the smooth simple wave, second order beats first order of the same scheme at every N
+    for n in ns["SIZES"]:
+        err = {(r["scheme"], r["order"]): r["l1_h"] for r in rows if r["scene"] == "simple-wave" and r["n"] == n}
+        assert err[("hydrostatic", 2)] < err[("hydrostatic", 1)] and err[("wb", 2)] < err[("wb", 1)]
