@@ -11,7 +11,8 @@ class Progress:
 
     width = 28
 
-    def __init__(self, total: float, label: str = "", enabled: bool = True, stream=None):
+    def __init__(self, total: float, label: str = "", enabled: bool = True, stream=None, unit=None):
+        self.unit = unit  # None: simulated time and steps; else a count of e.g. "runs"
         self.total = float(total)
         self.label = label
         self.enabled = enabled
@@ -26,6 +27,14 @@ class Progress:
         filled = int(round(frac * self.width))
         bar = "#" * filled + "-" * (self.width - filled)
         extra = f", residual {residual:.2e}" if residual is not None else ""
+        if self.unit is not None:
+            line = (f"\r{self.label + ' ' if self.label else ''}[{bar}] {100 * frac:5.1f}%  "
+                    f"{int(t)} / {int(self.total)} {self.unit}, {time.perf_counter() - self.start:.0f} s")
+            self.stream.write(line.ljust(getattr(self, "_width", 0)))
+            self._width = len(line)
+            self.stream.flush()
+            self._drawn = True
+            return
         line = (
             f"\r{self.label + ' ' if self.label else ''}[{bar}] {100 * frac:5.1f}%  "
             f"t = {t:.4g} / {self.total:.4g}  ({steps} steps, "

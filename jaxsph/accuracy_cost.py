@@ -180,7 +180,7 @@ def accuracy_cost_study(scenes=DEFAULT_SCENES, methods=None, sizes=DEFAULT_SIZES
     if repeats < 1:
         raise JaxsphError(f"repeats must be at least 1, got {repeats}")
     runs = plan(scenes, methods, sizes, weights, jitters, ratios, quick=quick)
-    bar = Progress(len(runs), "accuracy-cost", enabled=progress, stream=stream or sys.stderr)
+    bar = Progress(len(runs), "accuracy-cost", enabled=progress, stream=stream or sys.stderr, unit="runs")
     rows, start = [], time.perf_counter()
     for i, point in enumerate(runs):
         bar.label = f"accuracy-cost {point.scene} {point.method.label} N={point.n}"

@@ -43,6 +43,11 @@ def _listing() -> str:
     lines.append("kernels:      " + ", ".join(KERNELS) + f"   (default {DEFAULT_KERNEL})")
     lines.append("integrators:  " + ", ".join(INTEGRATORS) + f"   (default {DEFAULT_INTEGRATOR})")
     lines.append("fluxes:       " + ", ".join(FLUXES) + f"   (default {DEFAULT_FLUX})")
+    from .reconstruction import DEFAULT_LIMITER, LIMITERS
+    from .schemes import SCHEMES as _SCHEMES
+
+    second = ", ".join(n for n, s in _SCHEMES.items() if 2 in s.orders)
+    lines.append("limiters:     " + ", ".join(LIMITERS) + f"   (default {DEFAULT_LIMITER}; --order 2 for {second})")
     lines.append("effects:      " + ", ".join(f"jaxsph.{e}" for e in EFFECTS)
                  + "   (values in Scene.effects)")
     return "\n".join(lines)
@@ -87,6 +92,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--plot", default=None,
                      help="write a profile plot to FILE (format from the extension, .png when "
                           "there is none; an existing folder gets SCENE-SCHEME.png inside it)")
+    run.add_argument("--order", default="1", help="spatial order: 1, or 2 (limited MUSCL reconstruction; "
+                     "wb, hydrostatic, fv, naive)")
+    run.add_argument("--limiter", default="minmod", help="limiter of order 2: minmod (default) or vanalbada")
     run.add_argument("--dtype", default="float64")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -173,7 +181,7 @@ def _run(args) -> None:
                  kernel=args.kernel, ratio=args.ratio, jitter=args.jitter, seed=args.seed,
                  t_final=args.t_final, cfl=args.cfl, flux=args.flux, steady_tol=args.steady_tol,
                  save_every=args.save_every, progress=not args.quiet, dtype=args.dtype,
-                 max_dt=args.max_dt, weights=args.weights,
+                 max_dt=args.max_dt, weights=args.weights, order=args.order, limiter=args.limiter,
                  **({} if args.max_steps is None else {"max_steps": args.max_steps}))
     status = ""
     if r.converged is not None:
@@ -182,7 +190,8 @@ def _run(args) -> None:
     from .effects import describe
 
     effects = describe(r.scene_spec.effects)
-    print(f"{r.scene}: scheme {r.scheme}, weights {r.weights}, N = {r.n}, effects {effects}, t = {r.t:.6g} s, "
+    order = "" if r.order == 1 else f", order 2 ({r.limiter})"
+    print(f"{r.scene}: scheme {r.scheme}{order}, weights {r.weights}, N = {r.n}, effects {effects}, t = {r.t:.6g} s, "
           f"{r.steps} steps{f' (+{r.rejected} retried)' if r.rejected else ''}, {r.wall_time:.2f} s "
           f"(+{r.compile_time:.2f} s compile){status}")
     if r.exact() is not None:
@@ -252,8 +261,10 @@ def _study(args) -> int:
         out = Path(args.out)
         if out.exists() and not out.is_dir():
             raise JaxsphError(f"--out {args.out!r} exists and is not a folder")
-        parent = out.resolve().parent
-        if not parent.is_dir() or not os.access(out if out.is_dir() else parent, os.W_OK | os.X_OK):
+        existing = out.resolve()
+        while not existing.exists():  # missing folders are created, from the nearest existing one
+            existing = existing.parent
+        if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
             raise JaxsphError(f"--out: cannot create or write the folder {str(out.resolve())!r}")
     if args.study == "accuracy-cost":
         return _accuracy_cost(args)
