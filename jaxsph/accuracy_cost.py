@@ -159,11 +159,18 @@ def measure(point: Run, repeats: int = 3) -> dict:
 
 
 def price_of_balance(rows) -> None:
-    """Add ``cost_vs_naive``: wall time per step over naive's on the same run (in place)."""
-    key = ("scene", "order", "limiter", "integrator", "weights", "jitter", "ratio", "n")
-    naive = {tuple(r[k] for k in key): r["s_per_step"] for r in rows if r["scheme"] == "naive"}
+    """Add ``cost_vs_naive``: wall time per step over naive's on the same run (same scene, order,
+    integrator, particles, kernel ratio and N; naive with the same pair weights where the sweep
+    has it, else naive's own, so that ``fv`` is compared too) (in place)."""
+    key = ("scene", "order", "limiter", "integrator", "jitter", "ratio", "n")
+    same_weights, any_weights = {}, {}
     for r in rows:
-        base = naive.get(tuple(r[k] for k in key))
+        if r["scheme"] == "naive":
+            same_weights[tuple(r[k] for k in key) + (r["weights"],)] = r["s_per_step"]
+            any_weights.setdefault(tuple(r[k] for k in key), r["s_per_step"])
+    for r in rows:
+        k = tuple(r[c] for c in key)
+        base = same_weights.get(k + (r["weights"],), any_weights.get(k))
         r["cost_vs_naive"] = r["s_per_step"] / base if base else math.nan
 
 
