@@ -44,6 +44,11 @@ from .schemes import get_scheme
 STUDY_TIMES = {"bump-subcritical": 250.0, "bump-transcritical": 250.0}
 
 
+#: seconds of warm wall time after which a point stops repeating once it has two runs (the
+#: median of two is their mean; the spread is still reported)
+LONG_RUN = 2.0
+
+
 @dataclass(frozen=True)
 class Method:
     """A scheme at a spatial order (``limiter`` for order 2) with a time integrator."""
@@ -74,7 +79,8 @@ QUICK_SIZES = (50, 100)
 
 
 def default_methods(schemes=DEFAULT_SCHEMES, orders=(1, 2), integrators=None, limiters=("minmod",)):
-    """First order with Euler (the poster's) and SSP-RK3, second order with SSP-RK3 (SSP-RK2 at
+    """First order with Euler (the poster's, and at first order both cheaper and more accurate
+    than SSP-RK3 in every scene of the default sweep), second order with SSP-RK3 (SSP-RK2 at
     CFL 0.9 leaves a slowly decaying mode in the steady bump runs), unless ``integrators`` is
     given, in which case every order runs with every integrator except second order with Euler
     (not stable for the limited reconstruction)."""
@@ -82,7 +88,7 @@ def default_methods(schemes=DEFAULT_SCHEMES, orders=(1, 2), integrators=None, li
     for scheme in schemes:
         for order in orders:
             if integrators is None:
-                chosen = ("euler", "ssprk3") if order == 1 else ("ssprk3",)
+                chosen = ("euler",) if order == 1 else ("ssprk3",)
             else:
                 chosen = [i for i in integrators if not (order == 2 and i == "euler")]
             for integrator in chosen:
@@ -138,12 +144,15 @@ def errors(result) -> dict:
 
 
 def measure(point: Run, repeats: int = 3) -> dict:
-    """Set up, compile and run ``point`` ``repeats`` times; one row of ``runs.csv``."""
+    """Set up, compile and run ``point`` ``repeats`` times (twice only, once two runs took more
+    than :data:`LONG_RUN` seconds together); one row of ``runs.csv`` (``repeats``: the runs done)."""
     m = point.method
     problem = setup(point.scene, point.n, scheme=m.scheme, order=m.order, limiter=m.limiter,
                     weights=point.weights, jitter=point.jitter, ratio=point.ratio)
     t_final = STUDY_TIMES.get(point.scene)
-    results = [run(problem, integrator=m.integrator, t_final=t_final) for _ in range(repeats)]
+    results = [run(problem, integrator=m.integrator, t_final=t_final)]
+    while len(results) < repeats and not (len(results) >= 2 and sum(r.wall_time for r in results) > LONG_RUN):
+        results.append(run(problem, integrator=m.integrator, t_final=t_final))
     first = results[0]
     walls = np.array([r.wall_time for r in results])
     wall = float(np.median(walls))
@@ -152,7 +161,7 @@ def measure(point: Run, repeats: int = 3) -> dict:
            "weights": first.weights, "jitter": point.jitter, "ratio": point.ratio, "n": point.n,
            **errors(first), "t": first.t, "steps": first.steps,
            "compile_s": first.compile_time, "wall_s": wall, "wall_min_s": float(walls.min()),
-           "wall_max_s": float(walls.max()), "repeats": repeats,
+           "wall_max_s": float(walls.max()), "repeats": len(results),
            "updates_per_s": point.n * first.steps / wall if wall > 0 else math.nan,
            "s_per_step": wall / max(first.steps, 1)}
     return row

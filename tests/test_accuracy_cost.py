@@ -38,7 +38,7 @@ def test_quick_study_writes_runs_orders_and_figure(tmp_path, capsys):
             finer = next(f for f in first if (f["scene"], f["method"], f["n"]) == (r["scene"], r["method"], "100"))
             assert float(finer["l1_h"]) < float(r["l1_h"]), (r["scene"], r["method"])
     table = (out / "orders.md").read_text()
-    assert table.count("| dam-stoker |") == 6 and "observed order" in table
+    assert table.count("| dam-stoker |") == 4 and "observed order" in table
     assert (out / "work-precision.png").stat().st_size > 10_000
 
 

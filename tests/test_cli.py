@@ -47,6 +47,18 @@ def test_run_with_fvpm_weights(tmp_path, capsys):
     assert str(data["weights"]) == "fvpm" and abs(float(np.sum(data["w"])) - 10.0) < 1e-12
 
 
+def test_run_second_order(tmp_path, capsys):
+    out = tmp_path / "wave.npz"
+    code = main(["run", "simple-wave", "--particles", "60", "--order", "2", "--limiter", "vanalbada",
+                 "--integrator", "ssprk3", "--out", str(out), "--quiet"])
+    assert code == 0
+    assert "order 2 (vanalbada)" in capsys.readouterr().out
+    data = np.load(out)
+    assert int(data["order"]) == 2 and str(data["limiter"]) == "vanalbada"
+    assert main(["run", "dam-stoker", "--scheme", "poster", "--order", "2", "--quiet"]) == 2
+    assert "has no order 2" in capsys.readouterr().err
+
+
 def test_list(capsys):
     assert main(["list"]) == 0
     text = capsys.readouterr().out
