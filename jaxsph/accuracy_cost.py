@@ -230,6 +230,10 @@ def observed_orders(rows, error="l1_h") -> dict:
     return out
 
 
+def _ratio(value) -> str:
+    return "-" if not math.isfinite(value) else f"{value:.2f}"
+
+
 def orders_markdown(rows) -> str:
     """Markdown table of observed orders of ``L1(h)``, one row per scene and method."""
     orders = observed_orders(rows)
@@ -241,7 +245,7 @@ def orders_markdown(rows) -> str:
                     == (scene, method, weights, jitter, ratio)), key=lambda r: r["n"])
         lines.append(f"| {scene} | {method} | {weights} | {jitter:g} | {ratio:g} | "
                      f"{'-'.join(str(s) for s in sizes)} | {slope:.2f} | {last['l1_h']:.3e} | "
-                     f"{last['wall_s']:.3f} | {last['cost_vs_naive']:.2f} |")
+                     f"{last['wall_s']:.3f} | {_ratio(last['cost_vs_naive'])} |")
     return "\n".join(lines)
 
 

@@ -125,8 +125,8 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
        run for 20 s, with the default weights and, jittered, with kernel gradients (the
        poster's own setting);
     3. what accuracy costs in time (:func:`jaxsph.accuracy_cost_study`): bump-subcritical and
-       dam-stoker at N = n/4, n/2, n with naive, wb and fv at first order and wb, fv at second
-       order, written to ``out/accuracy-cost/``;
+       dam-stoker at N = n/4, n/2, n with naive, wb and fv at first and second order (two
+       timed repeats), written to ``out/accuracy-cost/``;
     4. an animation of the shock case spinning up from rest.
     """
     from . import plotting
@@ -161,9 +161,9 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
     from .accuracy_cost import Method, accuracy_cost_study, orders_markdown, pairs_table, write_accuracy_cost
 
     sizes = sorted({max(20, n // 4), max(20, n // 2), n})
-    methods = [Method("naive", 1, "euler"), Method("wb", 1, "euler"), Method("fv", 1, "euler"),
-               Method("wb", 2, "ssprk3"), Method("fv", 2, "ssprk3")]
-    cost = accuracy_cost_study(("bump-subcritical", "dam-stoker"), methods, sizes, repeats=3,
+    methods = [Method(scheme, 1, "euler") for scheme in ("naive", "wb", "fv")]
+    methods += [Method(scheme, 2, "ssprk3") for scheme in ("naive", "wb", "fv")]
+    cost = accuracy_cost_study(("bump-subcritical", "dam-stoker"), methods, sizes, repeats=2,
                                progress=progress)
     cost_files = write_accuracy_cost(cost, out / "accuracy-cost")
 
@@ -177,7 +177,7 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
     echo(format_table(steady, STEADY_COLUMNS))
     echo("\nLakes at rest, t = 20 s (max|H-H0| over wet particles; 0 means exactly 0):")
     echo(format_table(lakes, LAKE_COLUMNS))
-    echo("\nWhat accuracy costs in time (jaxsph study accuracy-cost; warm wall time, median of 3):")
+    echo("\nWhat accuracy costs in time (jaxsph study accuracy-cost; warm wall time, mean of 2):")
     echo(orders_markdown(cost))
     echo(pairs_table(cost))
     echo("files: " + ", ".join(str(p.relative_to(out)) for p in cost_files))
