@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
-SMALL = {"JAXSPH_NOTEBOOK_N": "60", "JAXSPH_NOTEBOOK_ITERATIONS": "10"}
+SMALL = {"JAXSPH_NOTEBOOK_N": "60", "JAXSPH_NOTEBOOK_ITERATIONS": "10", "JAXSPH_NOTEBOOK_REPEATS": "1"}
 
 
 def load(name):
