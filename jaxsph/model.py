@@ -15,6 +15,7 @@ computed once per rollout by ``Model.freeze(params)``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable, NamedTuple
 
 import jax
@@ -30,7 +31,7 @@ from .kernels import Kernel, get_kernel
 from .neighbours import Neighbourhood, build, check_capacity
 from .operators import PairOperator
 from .particles import ParticleSet
-from .reconstruction import FirstOrder, geometry, get_reconstruction
+from .reconstruction import FirstOrder, geometry, get_limiter, get_reconstruction
 from .schemes import SCHEMES, Fields, Scheme, Tendency, fields, get_scheme
 from .weights import KernelGradients, get_weights
 
@@ -238,14 +239,11 @@ class Model:
                                       self.effect_fields(frozen), k.dh, k.dq)
         return Tendency(dh, dq, k.rate, damping)
 
-    @property
+    @cached_property
     def geometry(self):
-        """Pair-midpoint geometry of the reconstruction (:func:`jaxsph.reconstruction.geometry`)."""
-        cached = self.__dict__.get("_geometry")
-        if cached is None:
-            cached = geometry(self.neighbourhood, self.left, self.right)
-            object.__setattr__(self, "_geometry", cached)
-        return cached
+        """Pair-midpoint geometry of the reconstruction (:func:`jaxsph.reconstruction.geometry`),
+        built on the host once per model."""
+        return geometry(self.neighbourhood, self.left, self.right)
 
     def effect_fields(self, frozen: Frozen) -> EffectFields:
         """What effects read besides the state: interior positions, weights, topography, g."""
@@ -257,7 +255,6 @@ class Model:
 
 def check_order(scheme: Scheme, order, limiter):
     """The reconstruction for ``order`` and ``limiter``, refused where ``scheme`` has no such order."""
-    from .reconstruction import get_limiter
     get_limiter(limiter)
     reconstruction = get_reconstruction(order, limiter)
     if reconstruction.order not in scheme.orders:

@@ -196,6 +196,15 @@ def _dam(name, description, h_left, h_right, effects=()):
                  gauges=(6.0, 8.0))
 
 
+def _initial_from(solution):
+    """The scene ``initial`` callback that starts from the exact ``solution`` at ``t = 0``."""
+    def initial(x, Z, dtype=np.float64):
+        h, q = solution(x, Z, 0.0)
+        return np.asarray(h).astype(dtype), np.asarray(q).astype(dtype)
+
+    return initial
+
+
 def _thacker():
     """Thacker's planar surface in a parabolic bowl (SWASHES 4.2.2): L = 4, a = 1, h0 = 0.5.
 
@@ -212,12 +221,10 @@ def _thacker():
         x = np.asarray(x, dtype=np.float64)
         return h0 * ((x - centre) / a) ** 2
 
-    def initial(x, Z, dtype=np.float64):
-        h, q = exact.thacker(x, 0.0, h0, a, centre, G)
-        return h.astype(dtype), q.astype(dtype)
-
     def solution(x, Z, t):
         return exact.thacker(x, t, h0, a, centre, G)
+
+    initial = _initial_from(solution)
 
     return Scene("thacker", f"Thacker: planar surface swinging in a parabolic bowl, moving "
                  f"shorelines, T = {period:.4f} s", (0.0, length), bowl, initial, Wall(), Wall(),
@@ -231,12 +238,10 @@ def _simple_wave():
     amplitude, length, h_ref = 0.05, 10.0, 1.0
     breaking = 1.0 / (1.5 * np.sqrt(G / h_ref) * amplitude * 2.0 * np.pi / length)
 
-    def initial(x, Z, dtype=np.float64):
-        h, q = exact.simple_wave(x, 0.0, amplitude, length, h_ref, G)
-        return h.astype(dtype), q.astype(dtype)
-
     def solution(x, Z, t):
         return exact.simple_wave(x, t, amplitude, length, h_ref, G)
+
+    initial = _initial_from(solution)
 
     return Scene("simple-wave", f"smooth right-going simple wave, periodic flat channel, "
                  f"h = 1 + 0.05 sin(2 pi x / 10), t = 2 s (breaks at {breaking:.2f} s)",
@@ -267,9 +272,7 @@ def _macdonald(name, description, q, n, depth, depth_slope, left, right, breaks=
         x = np.asarray(x, dtype=np.float64)
         return depth(x), np.full_like(x, q)
 
-    def initial(x, Z, dtype=np.float64):
-        h, qq = solution(x, Z, 0.0)
-        return h.astype(dtype), qq.astype(dtype)
+    initial = _initial_from(solution)
 
     return Scene(name, description, (0.0, 1000.0), topography, initial, left(depth), right(depth),
                  "steady", 20000.0, solution,

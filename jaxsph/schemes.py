@@ -213,17 +213,18 @@ def _rate(op, speeds):
     return 2.0 * abs_pair_sum(op, speeds)
 
 
+def _frame_at(F: Fields, z_ref) -> Fields:
+    """``F`` measured from the datum ``z_ref``: ``H' = H - z_ref``, ``X' = h / H'``."""
+    big_h = F.H - z_ref
+    return F._replace(H=big_h, X=_safe_divide(F.h, big_h, big_h > 0))
+
+
 def _local_frame(L: Fields, R: Fields):
     """Pair-local datum ``Z_ref = min(Z_L, Z_R)``: ``H' = H - Z_ref`` (from ``H``, so equal free
     surfaces stay bitwise equal) and ``X' = h / H'`` (0 where ``H' = 0``; ``1 +- eps`` for the
     lower particle, left unclipped so that its gradient is not cut)."""
     z_ref = jnp.minimum(L.Z, R.Z)
-    frames = []
-    for F in (L, R):
-        big_h = F.H - z_ref
-        x = _safe_divide(F.h, big_h, big_h > 0)
-        frames.append(F._replace(H=big_h, X=x))
-    return frames
+    return [_frame_at(F, z_ref) for F in (L, R)]
 
 
 class PairInputs(NamedTuple):
@@ -308,12 +309,6 @@ def wb(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
         mom_r.append(x * t_r)
         lam.append(speed)
     return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
-
-
-def _frame_at(F: Fields, z_ref) -> Fields:
-    """``F`` measured from the datum ``z_ref``: ``H' = H - z_ref``, ``X' = h / H'``."""
-    big_h = F.H - z_ref
-    return F._replace(H=big_h, X=_safe_divide(F.h, big_h, big_h > 0))
 
 
 def _pressure_change(p_new, p_old, g):
