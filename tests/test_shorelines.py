@@ -1,4 +1,4 @@
-"""Moving shorelines on Thacker's bowl with the default scheme (issue 6).
+"""Moving shorelines on Thacker's bowl with the default scheme (issue 6), first and second order.
 
 Measured (lattice, Euler, CFL 0.9, N = 400; benchmarks/shorelines.py prints the full table):
 L1 after two periods 5.05e-3; 1176 steps per period (hydrostatic 1167); the largest depth more
@@ -47,5 +47,32 @@ def test_thacker_five_periods_positive_and_mass_exact():
     p = jaxsph.setup("thacker", 400)
     # the smallest depth after every step (the frames of a run are all checked by integrate)
     assert float(track_depth(p.model, p.state0, p.params, 5 * PERIOD).min_depth) >= 0.0
+    masses = r.history_h @ r.w
+    assert np.max(np.abs(masses - masses[0])) <= 1e-12 * masses[0]
+
+
+@pytest.fixture(scope="module")
+def second_order():
+    """``wb`` at second order (minmod, SSP-RK2): the amplitude loss that leaves the first-order
+    water body about two spacings off the exact one after 2T is gone (benchmarks/shorelines.py
+    --order 2: 1.0e-10 m beyond the shore, 1196 steps per period, N = 400)."""
+    return {periods: jaxsph.simulate("thacker", 400, t_final=periods * PERIOD, order=2,
+                                     integrator="ssprk2", save_every=PERIOD)
+            for periods in (2, 5)}
+
+
+def test_thacker_second_order_no_water_beyond_the_shore_after_two_periods(second_order):
+    assert beyond_shore(second_order[2]) <= 1e-8
+
+
+def test_thacker_second_order_error_and_steps(second_order, runs):
+    two = second_order[2]
+    assert two.l1_error() <= 1e-2
+    assert two.steps / 2 <= 1.5 * runs["hydrostatic", 1].steps
+
+
+def test_thacker_second_order_five_periods_positive_and_mass_exact(second_order):
+    r = second_order[5]
+    assert float(r.history_h.min()) >= 0.0
     masses = r.history_h @ r.w
     assert np.max(np.abs(masses - masses[0])) <= 1e-12 * masses[0]
