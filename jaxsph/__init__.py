@@ -14,6 +14,8 @@ from .accuracy_cost import accuracy_cost_study
 from .api import Problem, Result, check_params, check_state, run, setup, simulate
 from .boundaries import Inflow, Outflow, Periodic, Transmissive, Wall
 from .budget import WaterBudget, water_budget
+from .calibration import (Bump, Calibration, EffectCoefficient, FinalState, Gauges, InitialDepth, KernelWidth,
+                          Snapshots, Topography, calibrate, ensemble, lake_at_rest)
 from .effects import EFFECTS, Chezy, DarcyWeisbach, EffectFields, Manning, Rain, Term
 from .fluxes import FLUXES
 from .integrators import INTEGRATORS, ExplicitRK
@@ -31,6 +33,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "EFFECTS", "FLUXES", "INTEGRATORS", "KERNELS", "SCENES", "SCHEMES", "WEIGHTS",
+    "Bump", "Calibration", "EffectCoefficient", "FinalState", "Gauges", "InitialDepth", "KernelWidth",
+    "Snapshots", "Topography", "calibrate", "ensemble", "lake_at_rest",
     "Chezy", "DarcyWeisbach", "accuracy_cost_study", "EffectFields", "ExplicitRK", "FiniteVolumeParticles", "Inflow",
     "JaxsphError", "Kernel", "KernelGradients", "Manning", "Model", "Outflow", "ParticleSet", "Params", "Periodic", "Problem", "Rain",
     "Result", "Rollout", "Scene", "State", "Status", "Term", "Transmissive", "Voronoi", "Wall", "WaterBudget",

@@ -79,6 +79,18 @@ def check_params(params: Params, n: int, datum_free: bool = False) -> None:
             f"topography must be non-negative (min Z = {z.min():.3e}) for this scheme: it needs "
             "H = h + Z > 0 where wet, so shift the datum so that min Z >= 0"
         )
+    if params.ghost_topography is not None:
+        ghosts = params.ghost_topography
+        if len(ghosts) != 2:
+            raise JaxsphError("ghost_topography must be a (left, right) pair of arrays")
+        for side, values in zip(("left", "right"), ghosts):
+            if not is_concrete(values):
+                continue
+            values = np.asarray(values)
+            if not np.all(np.isfinite(values)):
+                raise JaxsphError(f"ghost_topography ({side}) contains NaN or infinite values")
+            if not datum_free and np.any(values < 0):
+                raise JaxsphError(f"ghost_topography ({side}) must be non-negative for this scheme")
     width = float(np.asarray(params.kernel_width))
     if not (math.isfinite(width) and width > 0):
         raise JaxsphError(f"kernel width must be positive and finite, got {width}")

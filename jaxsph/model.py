@@ -50,11 +50,17 @@ class Params(NamedTuple):
 
     Build it by keyword; ``Params(topography, kernel_width)`` (no effect parameters) means "the
     coefficients the scene declares".
+
+    ``ghost_topography``: ``None`` (the scene's bed at the ghost positions of open boundaries;
+    walls and periodic ghosts copy their source particle), or ``(left, right)`` arrays of ``K``
+    values each that replace the scene's: a fitted or batched bed then extends beyond the domain
+    as the candidate says (:meth:`Model.ghost_positions` gives where to evaluate it).
     """
 
     topography: jnp.ndarray
     kernel_width: jnp.ndarray
     effects: tuple = ()
+    ghost_topography: tuple | None = None
 
 
 class Frozen(NamedTuple):
@@ -175,9 +181,16 @@ class Model:
         self.check_width(width)
         return self.weights.operator(self.neighbourhood, self.kernel, width, self.dtype)
 
-    def extended_topography(self, topography):
+    def ghost_positions(self) -> tuple:
+        """``(left, right)``: the positions of the ghost particles (NumPy arrays of ``K`` values)."""
+        return self.neighbourhood.left_ghost_x, self.neighbourhood.right_ghost_x
+
+    def extended_topography(self, topography, ghosts=None):
+        """``Z`` over the extended set: the interior values, and at the ghosts a copy of the
+        source particle (walls, periodic) or the scene's bed (open boundaries; ``ghosts``, a
+        ``(left, right)`` pair, replaces the scene's values)."""
         nb = self.neighbourhood
-        z_left, z_right = self.ghost_topography
+        z_left, z_right = self.ghost_topography if ghosts is None else ghosts
         left = z_left if self.left.uses_scene_topography else topography[nb.left_source]
         right = z_right if self.right.uses_scene_topography else topography[nb.right_source]
         return jnp.concatenate([jnp.asarray(left, self.dtype), topography, jnp.asarray(right, self.dtype)])
@@ -207,7 +220,8 @@ class Model:
         return tuple(cast)
 
     def freeze(self, params: Params) -> Frozen:
-        return Frozen(self.operator(params.kernel_width), self.extended_topography(params.topography),
+        return Frozen(self.operator(params.kernel_width),
+                      self.extended_topography(params.topography, params.ghost_topography),
                       self.effect_parameters(params))
 
     # -- time-dependent ---------------------------------------------------------------------

@@ -1,11 +1,16 @@
 """Time stepping: single steps, differentiable rollouts, forward runs (DESIGN section 3).
 
 * :func:`step` advances one step, with either a given ``dt`` or the CFL step
-  ``dt = CFL / max_i sum_j 2 w_j |Psi_ij| lambda_ij`` (under ``stop_gradient``), which keeps
-  the depth non-negative for first-order Euler with ``CFL <= 1``.
+  ``dt = CFL / max_i sum_j 2 w_j |Psi_ij| lambda_ij``, which keeps the depth non-negative for
+  first-order Euler with ``CFL <= 1``.
 * :func:`rollout` is a ``lax.scan`` over a fixed number of steps: pure, jit-able and
-  differentiable. ``checkpoint=True`` nests two scans and rematerialises the inner one, so
-  reverse-mode memory grows like ``sqrt(n_steps)`` instead of ``n_steps``.
+  differentiable. Its two step choices give gradients of the loss that is evaluated: a fixed
+  ``dt`` (the same for every parameter value), or the CFL step with its dependence on the
+  state differentiated (``d dt/d theta = -CFL / rate_max^2 d rate_max/d theta``, through the
+  particle that sets the step; a kink where two particles tie). ``checkpoint=L`` nests ``L``
+  scans of about ``n_steps^(1/L)`` steps each and rematerialises all but the innermost in the
+  backward pass, so reverse-mode memory grows like ``L n_steps^(1/L)`` instead of ``n_steps``
+  (Griewank & Walther 2008, ch. 12; ``checkpoint=True`` is ``L = 2``).
 * :func:`integrate` is the forward-only driver: a ``lax.while_loop`` to a final time or to a
   steady state, run in chunks of steps so that the host can show progress. Chunks only split
   the loop, so the result does not depend on the chunk size.
@@ -105,7 +110,7 @@ def step_flags(new: State, t, t_new, dt, courant) -> jnp.ndarray:
 
 
 def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", cfl=0.9,
-         dt=None, t_stop=None, max_dt=None, with_stages=False, shrink=None):
+         dt=None, t_stop=None, max_dt=None, with_stages=False, shrink=None, differentiate_dt=False):
     """One time step from ``(state, t)``; ``residual`` is that of the incoming state.
 
     With ``t_stop`` the step is shortened so as to land exactly on ``t_stop``; ``max_dt`` caps a
@@ -114,12 +119,16 @@ def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", c
     are applied semi-implicitly in each Euler sub-step (see :mod:`jaxsph.integrators`).
     ``with_stages=True`` also returns the integrator's ``(U_s, t_s, k_s)`` stages (for budgets).
     ``shrink`` multiplies a CFL step (:func:`cfl_attempt` retries a step with a shorter one).
+    ``differentiate_dt=True`` lets gradients flow through the CFL step's dependence on the
+    state (what :func:`rollout` does); the forward drivers leave it under ``stop_gradient``.
     """
     method = get_integrator(integrator)
     t = jnp.asarray(t, state.h.dtype)
     k1 = model.tendency(state, frozen, t)
     if dt is None:
-        dt = jax.lax.stop_gradient(cfl_step(k1.rate, cfl))
+        dt = cfl_step(k1.rate, cfl)
+        if not differentiate_dt:
+            dt = jax.lax.stop_gradient(dt)
         if shrink is not None:
             dt = shrink * dt
         if max_dt is not None:
@@ -215,56 +224,95 @@ def check_save_steps(save_every) -> int:
     return int(save_every)
 
 
+def check_checkpoint(checkpoint) -> int:
+    """A rollout's ``checkpoint``: ``False``/``0``/``1`` (one plain scan), ``True`` (two levels)
+    or a whole number of nested levels ``L >= 2``."""
+    if checkpoint is True:
+        return 2
+    if checkpoint is False or checkpoint is None:
+        return 1
+    if isinstance(checkpoint, (int, np.integer)) and checkpoint >= 0:
+        return max(1, int(checkpoint))
+    raise JaxsphError(f"checkpoint must be True, False or a number of nested levels >= 2, got {checkpoint!r}")
+
+
+def nested_scan(body, carry, n_steps: int, levels: int):
+    """``n_steps`` applications of ``body`` (a ``lax.scan`` body without inputs or outputs) as
+    ``levels`` nested scans whose outer levels are rematerialised (:func:`jax.checkpoint`).
+
+    Level ``L`` runs ``n // m`` checkpointed chunks of ``m = ceil(n^((L-1)/L))`` steps, each
+    chunk ``L - 1`` nested levels, then the remaining ``n mod m`` steps. The backward pass keeps
+    the carries at chunk boundaries of every level and the residuals of one innermost chunk
+    (about ``n^(1/L)`` steps), and recomputes each forward chunk once per level above it.
+    The steps are the same as those of one plain scan, in the same order.
+    """
+    if levels <= 1 or n_steps <= 1:
+        carry, _ = jax.lax.scan(body, carry, None, length=n_steps)
+        return carry
+    chunk_steps = math.ceil(n_steps ** ((levels - 1) / levels))
+    chunks, remainder = divmod(n_steps, chunk_steps)
+
+    @jax.checkpoint
+    def chunk(c, _):
+        return nested_scan(body, c, chunk_steps, levels - 1), None
+
+    carry, _ = jax.lax.scan(chunk, carry, None, length=chunks)
+    if remainder:
+        carry = nested_scan(body, carry, remainder, levels - 1)
+    return carry
+
+
 def rollout(model: Model, state: State, params: Params, n_steps: int, *, integrator="euler",
-            dt=None, cfl=0.9, save_every: int = 0, checkpoint: bool = False, t0=0.0,
+            dt=None, cfl=0.9, save_every: int = 0, checkpoint=False, t0=0.0,
             max_dt=None) -> Rollout:
     """``n_steps`` steps by ``lax.scan`` (pure and differentiable in ``state`` and ``params``).
 
-    ``save_every = m > 0`` stores the state after every ``m`` steps in ``history``.
-    ``checkpoint=True`` rematerialises inner scans in the backward pass. Nothing raises inside
-    the scan: ``Rollout.status`` records the first failure (see :mod:`jaxsph.status`).
+    ``dt``: a fixed step, or ``None`` for the CFL step recomputed every step, whose dependence
+    on the state and parameters is differentiated (so that ``jax.grad`` of a loss of the final
+    state agrees with finite differences of that same loss). ``save_every = m > 0`` stores the
+    state after every ``m`` steps in ``history``. ``checkpoint``: ``False`` (one scan, residuals
+    of every step kept), ``True`` or a number of nested levels ``L >= 2`` (see
+    :func:`nested_scan`); with ``save_every`` each saved interval is one checkpointed chunk.
+    Nothing raises inside the scan: ``Rollout.status`` records the first failure (see
+    :mod:`jaxsph.status`).
     """
     if isinstance(n_steps, bool) or not float(n_steps).is_integer() or int(n_steps) < 0:
         raise JaxsphError(f"number of steps must be a non-negative whole number, got {n_steps!r}")
     n_steps = int(n_steps)
     save_every = check_save_steps(save_every)
+    levels = check_checkpoint(checkpoint)
     if dt is not None and is_concrete(dt):
         check_dt(dt)
-    frozen = model.freeze(params)
     t0 = jnp.asarray(t0, model.dtype)
+    # The frozen parameters ride in the carry rather than being closed over: their cotangent
+    # then accumulates step by step in one order, whatever the nesting, so checkpointed and
+    # plain gradients agree to round-off of the same sums.
     start = (state, t0, jnp.zeros((), model.dtype), initial_status(model, state, params, t0),
-             jnp.asarray(0, jnp.int32))
+             jnp.asarray(0, jnp.int32), model.freeze(params))
 
     def body(carry, _):
-        s, t, top, status, count = carry
-        out = step(model, frozen, s, t, integrator=integrator, cfl=cfl, dt=dt, max_dt=max_dt)
+        s, t, top, status, count, frozen = carry
+        out = step(model, frozen, s, t, integrator=integrator, cfl=cfl, dt=dt, max_dt=max_dt,
+                   differentiate_dt=True)
         status = st.merge(status, out.flags, t, count + 1)
-        return (out.state, out.t, jnp.maximum(top, out.courant), status, count + 1), None
+        return (out.state, out.t, jnp.maximum(top, out.courant), status, count + 1, frozen), None
 
-    if save_every:
-        inner = save_every
-    elif checkpoint:
-        inner = max(1, int(round(math.sqrt(n_steps))))
-    else:
-        inner = 0
-    if inner == 0 or n_steps == 0:
-        (s, t, top, status, _), _ = jax.lax.scan(body, start, None, length=n_steps)
+    if not save_every:
+        s, t, top, status, _, _ = nested_scan(body, start, n_steps, levels)
         return Rollout(s, t, None, None, top, status)
 
     def chunk(carry, _):
-        carry, _ = jax.lax.scan(body, carry, None, length=inner)
+        carry = nested_scan(body, carry, save_every, levels - 1)
         return carry, carry[:2]
 
-    if checkpoint:
+    if levels > 1:
         chunk = jax.checkpoint(chunk)
-    outer, remainder = divmod(n_steps, inner)
+    outer, remainder = divmod(n_steps, save_every)
     carry, saved = jax.lax.scan(chunk, start, None, length=outer)
     if remainder:
-        carry, _ = jax.lax.scan(body, carry, None, length=remainder)
-    s, t, top, status, _ = carry
-    if save_every:
-        return Rollout(s, t, saved[0], saved[1], top, status)
-    return Rollout(s, t, None, None, top, status)
+        carry = nested_scan(body, carry, remainder, levels - 1)
+    s, t, top, status, _, _ = carry
+    return Rollout(s, t, saved[0], saved[1], top, status)
 
 
 class Tracked(NamedTuple):
