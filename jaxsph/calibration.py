@@ -534,6 +534,8 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
         raise JaxsphError(f"iterations must be a non-negative whole number, got {iterations!r}")
     if not fit:
         raise JaxsphError("calibrate needs at least one quantity to fit")
+    if not observations:
+        raise JaxsphError("calibrate needs at least one observation")
     layout, start = _layout(problem, fit)
     if dt is None:
         params0, state0 = candidate(problem, layout, jnp.asarray(start), initial)
@@ -590,8 +592,10 @@ def ensemble(problem, fit: Sequence, batch, n_steps: int, *, dt: float, initial:
     """
     layout, _ = _layout(problem, fit)
     batch = jnp.atleast_2d(jnp.asarray(batch, problem.model.dtype))
-    if batch.shape[1] != sum(layout.sizes):
-        raise JaxsphError(f"each ensemble member needs {sum(layout.sizes)} values, got {batch.shape[1]}")
+    size = sum(int(np.prod(shape)) for shape in layout.shapes)
+    if batch.ndim != 2 or batch.shape[1] != size:
+        raise JaxsphError(f"each ensemble member needs {size} values (one row per member), "
+                          f"got an array of shape {batch.shape}")
 
     def member(values):
         params, state = candidate(problem, layout, values, initial)

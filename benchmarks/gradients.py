@@ -1,0 +1,91 @@
+"""What a gradient costs: forward time, reverse-mode gradient time, their ratio and peak memory.
+
+    python benchmarks/gradients.py [--sizes 1000,10000] [--steps 2000] [--levels 1,2,3]
+                                   [--scheme wb] [--long]
+
+Each row runs in its own process (so that its peak resident memory is its own): scene
+bump-subcritical started with its inflow discharge everywhere, lattice, ``scheme`` (default
+``wb``), explicit Euler with a fixed step (CFL 0.5 of the start), loss ``sum_i w_i h_i^2`` of
+the final state. ``levels`` is the rollout's ``checkpoint`` (1: one plain scan, 2: two nested
+scans of about sqrt(steps) steps, 3: three of about steps^(1/3)). Times are the best of three
+warm calls; "peak RSS" is the process's peak resident memory (compilation and JAX included;
+an empty JAX process holds about 0.2 GB). ``--long`` adds the 10 000-step gradient at N = 1000
+with 2 and 3 levels.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+
+
+def measure(n: int, steps: int, levels: int, scheme: str) -> dict:
+    import resource
+    import time
+
+    import jax
+    import jax.numpy as jnp
+
+    import jaxsph
+
+    jaxsph.enable_x64()
+    p = jaxsph.setup("bump-subcritical", n, scheme=scheme)
+    start = jaxsph.State(p.state0.h, jnp.full(n, p.scene.notes["discharge"]))
+    dt = 0.5 / float(p.tendency(start).rate.max())
+    w = jnp.asarray(p.w)
+
+    def loss(params):
+        out = p.rollout(steps, state=start, params=params, dt=dt, checkpoint=levels, check=False)
+        return jnp.sum(w * out.state.h ** 2)
+
+    forward, gradient = jax.jit(loss), jax.jit(jax.grad(loss))
+
+    def best(fn):
+        jax.block_until_ready(fn(p.params))
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(p.params))
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    t_forward, t_gradient = best(forward), best(gradient)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # kB on Linux
+    return {"n": n, "steps": steps, "levels": levels, "forward": t_forward, "gradient": t_gradient,
+            "peak": peak}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="1000,10000")
+    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--levels", default="1,2,3")
+    parser.add_argument("--scheme", default="wb")
+    parser.add_argument("--long", action="store_true", help="also 10 000 steps at N = 1000")
+    parser.add_argument("--one", help=argparse.SUPPRESS)  # internal: n,steps,levels of one row
+    args = parser.parse_args()
+    if args.one:
+        n, steps, levels = (int(v) for v in args.one.split(","))
+        print(json.dumps(measure(n, steps, levels, args.scheme)))
+        return
+    rows = [(n, args.steps, lv) for n in (int(v) for v in args.sizes.split(","))
+            for lv in (int(v) for v in args.levels.split(","))]
+    if args.long:
+        rows += [(1000, 10000, 2), (1000, 10000, 3)]
+    print(f"scheme {args.scheme}, bump-subcritical, Euler, fixed dt")
+    print(f"{'N':>6s} {'steps':>6s} {'levels':>6s} {'forward s':>10s} {'gradient s':>11s} {'ratio':>6s} {'peak RSS GB':>12s}")
+    for n, steps, levels in rows:
+        done = subprocess.run([sys.executable, __file__, "--one", f"{n},{steps},{levels}", "--scheme", args.scheme],
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            print(f"{n:6d} {steps:6d} {levels:6d}  failed: {done.stderr.strip().splitlines()[-1]}", flush=True)
+            continue
+        r = json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"{n:6d} {steps:6d} {levels:6d} {r['forward']:10.3f} {r['gradient']:11.3f} "
+              f"{r['gradient'] / r['forward']:6.1f} {r['peak'] / 1e9:12.2f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
