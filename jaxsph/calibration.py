@@ -34,7 +34,6 @@ from typing import Callable, NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from ._errors import JaxsphError
 from ._progress import Progress
@@ -547,6 +546,8 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
 
     def scaled_loss(v):
         return loss(v * scales)
+
+    import optax  # imported here: importing jaxsph stays light for the command line
 
     value_and_grad = jax.jit(jax.value_and_grad(scaled_loss))
     optimizer = optax.adam(learning_rate) if optimizer is None else optimizer

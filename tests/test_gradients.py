@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from jaxsph.model import Frozen
 
 N, STEPS, DT = 100, 200, 0.01
 
@@ -65,25 +66,48 @@ def test_gradient_wrt_topography(problem):
     assert np.linalg.norm(fd - g) <= 1e-6 * np.linalg.norm(fd)
 
 
-def test_checkpointed_rollout_gives_the_same_gradient(problem):
-    p, loss, grad = problem
+@pytest.mark.parametrize("dt", [DT, None], ids=["fixed", "cfl"])
+def test_checkpointed_rollout_gives_the_same_values_and_gradients(problem, dt):
+    """Nested checkpointing (2 and 3 levels) recomputes the same steps in the same order: the
+    loss is bitwise equal, the topography gradient equal to 1e-12 of its largest entry and the
+    kernel-width gradient to 1e-12 of the sum of the magnitudes of its contributions (a sum over
+    every pair weight of every step, with cancellation: for this case about 1e5 times larger
+    than the result)."""
+    p, _, _ = problem
+    model = p.model
+    levels = (True, 3) if model.scheme.name == "wb" else (True,)
+    if model.scheme.name == "hydrodynamic" and dt is None:
+        pytest.skip("hydrodynamic: fixed step only (its programs take long to compile)")
     start = jaxsph.State(p.state0.h, jnp.full(N, p.scene.notes["discharge"]))
 
-    def loss_ckpt(params):
-        out = p.rollout(STEPS, state=start, params=params, dt=DT, checkpoint=True)
+    def loss(params, checkpoint):
+        out = p.rollout(STEPS + 3, state=start, params=params, dt=dt, checkpoint=checkpoint)
         return jnp.sum(out.state.h ** 2)
 
-    def loss_plain(params):
-        out = p.rollout(STEPS, state=start, params=params, dt=DT)
-        return jnp.sum(out.state.h ** 2)
+    def plain_loss(op, params):
+        """The plain rollout's loss as a function of the pair operator too (frozen by hand), so
+        that one gradient gives both the topography gradient and the width's contributions."""
+        def freeze(q):
+            return Frozen(op, model.extended_topography(q.topography), model.effect_parameters(q))
+        object.__setattr__(model, "freeze", freeze)
+        try:
+            return loss(params, False)
+        finally:
+            object.__delattr__(model, "freeze")
 
-    a = jax.jit(jax.grad(loss_ckpt))(p.params)
-    b = jax.jit(jax.grad(loss_plain))(p.params)
-    # Same arithmetic, but XLA may fuse and order the recomputed sums differently:
-    # allow the round-off of 200 steps of accumulation (about 1e4 eps).
-    np.testing.assert_allclose(np.asarray(a.topography), np.asarray(b.topography), rtol=1e-11,
-                               atol=1e-11 * np.abs(np.asarray(b.topography)).max())
-    np.testing.assert_allclose(float(a.kernel_width), float(b.kernel_width), rtol=1e-11)
+    op = model.operator(p.params.kernel_width)
+    value, (d_op, d_params) = jax.jit(jax.value_and_grad(plain_loss, argnums=(0, 1)))(op, p.params)
+    d_w = jax.jvp(model.operator, (p.params.kernel_width,), (jnp.asarray(1.0),))[1]
+    contributions = [u * v for u, v in zip(d_op, d_w)]
+    width_grad = sum(float(jnp.sum(c)) for c in contributions)
+    scale = sum(float(jnp.sum(jnp.abs(c))) for c in contributions)
+    b = np.asarray(d_params.topography)
+    for checkpoint in levels:
+        nested = jax.jit(jax.value_and_grad(lambda q: loss(q, checkpoint)))(p.params)
+        assert float(nested[0]) == float(value)
+        a = np.asarray(nested[1].topography)
+        assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b))
+        assert abs(float(nested[1].kernel_width) - width_grad) <= 1e-12 * scale
 
 
 def test_gradient_through_cfl_steps_and_dry_states_is_finite():

@@ -73,18 +73,34 @@ def test_quickstart(monkeypatch):
 
 
 def test_calibration(monkeypatch):
+    # 40 particles and 100 twin iterations keep the run short (compilation takes most of it)
+    monkeypatch.setitem(SMALL, "JAXSPH_NOTEBOOK_N", "40")
+    monkeypatch.setitem(SMALL, "JAXSPH_NOTEBOOK_ITERATIONS", "20")
+    monkeypatch.setenv("JAXSPH_NOTEBOOK_TWIN_ITERATIONS", "100")
     ns = execute("calibration.ipynb", monkeypatch)
-    assert ns["ITERATIONS"] == 10
+    assert ns["N"] == 40 and ns["ITERATIONS"] == 20 and ns["TWIN_ITERATIONS"] == 100
+    # twin experiment: the bump comes back from a flat bed, the bound Z >= 0 held
+    twin, z_fit, z_true = ns["twin"], ns["z_fit"], ns["z_true"]
+    assert len(twin.history) == 100
+    assert twin.loss <= 1e-3 * twin.start_loss
+    assert abs(ns["twin_height_error"]) < 1.0  # per cent
+    assert ns["twin_bed_error"] == pytest.approx(np.abs(z_fit - z_true).max())
+    assert ns["twin_bed_error"] < 0.01 and z_fit.min() >= 0.0
+    # kernel width: inside its bounds, closer to the exact solution than the start, and on the
+    # lowest value of the landscape (the plateau l <= dx)
+    low, high = ns["width_bounds"]
+    fit = ns["width_fit"]
+    assert low <= ns["fitted_width"] <= high <= 2.0 * ns["dam"].dx
+    assert fit.loss < fit.start_loss
+    assert fit.loss <= (1 + 1e-9) * ns["width_landscape"].min()
     assert ns["cfl_max"] < 1.0
-    dx, true_width = ns["dx"], ns["true_width"]
-    # ten Adam steps already bring the width most of the way to the truth
-    assert abs(ns["fitted_width"] - true_width) < 0.3 * abs(ns["start_width"] - true_width)
-    assert ns["fitted_width"] < 2.0 * dx
-    assert ns["loss_history"][-1] < 0.1 * ns["loss_history"][0]
-    # and the bed bump is closer to the truth in both height and centre
-    fitted, true, start = (list(map(float, ns[k])) for k in ("fitted_theta", "true_theta", "start_theta"))
-    for f, t, s in zip(fitted, true, start):
-        assert abs(f - t) < 0.5 * abs(s - t)
+    # Manning n: twenty iterations from 0.03 bring it within 10 % of the truth (0.01)
+    assert abs(ns["n_fit"] - ns["n_true"]) < 0.1 * ns["n_true"]
+    assert ns["n_fit_result"].loss < 0.01 * ns["n_fit_result"].start_loss
+    # ensemble: one final state per member, and different beds give different runs
+    h = np.asarray(ns["ens"].state.h)
+    assert h.shape == (len(ns["heights"]), 40)
+    assert not np.allclose(h[0], h[-1])
 
 
 def test_accuracy_cost(monkeypatch):
