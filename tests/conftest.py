@@ -1,6 +1,9 @@
 """Shared test set-up: float64 everywhere (the tests switch JAX's x64 mode on; importing jaxsph
 does not) and helpers."""
 
+import os
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
@@ -8,6 +11,17 @@ import pytest
 import jaxsph
 
 jaxsph.enable_x64()
+
+# Many tests compile the same programs (the same scene, scheme and size in different tests and
+# in both xdist workers). JAX's persistent compilation cache, shared by the workers through one
+# folder, compiles each once (tests/test_second_order.py and test_weights.py on 2 cores: 5 min
+# 16 s without, 3 min 46 s with a cold cache).
+# JAXSPH_TEST_COMPILATION_CACHE overrides the folder; "off" disables it.
+_CACHE = os.environ.get("JAXSPH_TEST_COMPILATION_CACHE",
+                        str(Path(__file__).resolve().parent.parent / ".pytest_cache" / "jax-compilation"))
+if _CACHE != "off":
+    jax.config.update("jax_compilation_cache_dir", _CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 EPS = float(np.finfo(np.float64).eps)
 

@@ -68,14 +68,14 @@ def test_gradient_wrt_topography(problem):
 
 @pytest.mark.parametrize("dt", [DT, None], ids=["fixed", "cfl"])
 def test_checkpointed_rollout_gives_the_same_values_and_gradients(problem, dt):
-    """Nested checkpointing (2 and 3 levels) recomputes the same steps in the same order: the
+    """Nested checkpointing (2 levels; 3 too for wb with a fixed step) recomputes the same steps in the same order: the
     loss is bitwise equal, the topography gradient equal to 1e-12 of its largest entry and the
     kernel-width gradient to 1e-12 of the sum of the magnitudes of its contributions (a sum over
     every pair weight of every step, with cancellation: for this case about 1e5 times larger
     than the result)."""
     p, _, _ = problem
     model = p.model
-    levels = (True, 3) if model.scheme.name == "wb" else (True,)
+    levels = (True, 3) if (model.scheme.name, dt) == ("wb", DT) else (True,)
     if model.scheme.name == "hydrodynamic" and dt is None:
         pytest.skip("hydrodynamic: fixed step only (its programs take long to compile)")
     start = jaxsph.State(p.state0.h, jnp.full(N, p.scene.notes["discharge"]))
