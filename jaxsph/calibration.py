@@ -526,7 +526,9 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
     starting candidate; observation times must be whole numbers of it). ``initial``: a function
     ``(params, problem) -> State`` giving the start from the candidate parameters (e.g.
     ``lake_at_rest(2.0)``), default the problem's initial state. Stops early once the loss is
-    at most ``tol``. The status of each rollout is not raised inside the optimisation; a
+    at most ``tol``. ``integrator`` and ``checkpoint`` go to the rollout (``checkpoint``: nested
+    levels, see :func:`jaxsph.solver.nested_scan`; each observation interval is one
+    checkpointed chunk). The status of each rollout is not raised inside the optimisation; a
     non-finite loss or gradient stops it with a :class:`~jaxsph.JaxsphError`.
     """
     if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 0:
