@@ -272,7 +272,8 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     state agrees with finite differences of that same loss). ``save_every = m > 0`` stores the
     state after every ``m`` steps in ``history``. ``checkpoint``: ``False`` (one scan, residuals
     of every step kept), ``True`` or a number of nested levels ``L >= 2`` (see
-    :func:`nested_scan`); with ``save_every`` each saved interval is one checkpointed chunk.
+    :func:`nested_scan`); with ``save_every`` each saved interval is one checkpointed chunk,
+    nested inside by as many of the ``L`` levels as its length calls for.
     Nothing raises inside the scan: ``Rollout.status`` records the first failure (see
     :mod:`jaxsph.status`).
     """
@@ -301,8 +302,13 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
         s, t, top, status, _, _ = nested_scan(body, start, n_steps, levels)
         return Rollout(s, t, None, None, top, status)
 
+    # the saved intervals are the outermost level; inside each, as many levels as its share of
+    # the run's steps calls for (a single interval, e.g. a final-state loss, keeps all of them)
+    inner = levels if n_steps <= 1 else round(levels * math.log(save_every) / math.log(n_steps))
+    inner = max(1, min(levels, inner))
+
     def chunk(carry, _):
-        carry = nested_scan(body, carry, save_every, levels - 1)
+        carry = nested_scan(body, carry, save_every, inner)
         return carry, carry[:2]
 
     if levels > 1:
@@ -310,7 +316,7 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     outer, remainder = divmod(n_steps, save_every)
     carry, saved = jax.lax.scan(chunk, start, None, length=outer)
     if remainder:
-        carry = nested_scan(body, carry, remainder, levels - 1)
+        carry = nested_scan(body, carry, remainder, inner)
     s, t, top, status, _, _ = carry
     return Rollout(s, t, saved[0], saved[1], top, status)
 

@@ -122,3 +122,23 @@ def test_bad_calibration_input_is_refused(bad, message):
 def test_gauges_outside_the_particles_are_refused():
     with pytest.raises(jaxsph.JaxsphError, match="gauge positions"):
         gauge_matrix(np.linspace(0.5, 9.5, 10), [0.1])
+
+
+def test_checkpointed_loss_with_saved_frames_equals_the_plain_one(bump_twin):
+    """Observation intervals are the outer checkpoint level (a final-state loss keeps every
+    level inside its one interval): the same steps in the same order as a plain scan."""
+    import jax
+
+    p, observed, start, dt, z_true = bump_twin
+    final = jaxsph.FinalState(10.0, observed.values[-1])
+    for observations in ([observed], [final]):
+        values = jnp.asarray(z_true * 0.9)
+        results = []
+        for checkpoint in (False, True, 3):
+            loss, _, _, _ = make_loss(p, [jaxsph.Topography()], observations, dt=dt, initial=start,
+                                      checkpoint=checkpoint)
+            results.append(jax.jit(jax.value_and_grad(loss))(values))
+        (v0, g0), *others = results
+        for v, g in others:
+            assert float(v) == float(v0)
+            assert np.max(np.abs(np.asarray(g - g0))) <= 1e-12 * np.max(np.abs(np.asarray(g0)))
