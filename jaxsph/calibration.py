@@ -38,16 +38,21 @@ import numpy as np
 from ._errors import JaxsphError
 from ._progress import Progress
 from .model import Params, State
-from .solver import check_checkpoint, rollout
+from .solver import check_checkpoint, check_dt, rollout
+
+#: the longest rollout a calibration builds (a guard against a tiny ``dt``)
+MAX_STEPS = 10**6
 
 # -- what is fitted ----------------------------------------------------------------------------
 
 
 def _edge_ghosts(problem, z):
-    """Ghost topography continuing a per-particle bed flat beyond the domain (``K`` copies of
-    the first and last interior values)."""
-    k = problem.model.neighbourhood.offsets
-    return (jnp.full(k, z[0]), jnp.full(k, z[-1]))
+    """Ghost topography of a candidate per-particle bed: the scene's bed at the ghosts, moved by
+    the candidate's change at the first and last particle (the scene's own bed keeps the
+    scene's ghosts exactly)."""
+    z_left, z_right = (jnp.asarray(v, problem.model.dtype) for v in problem.model.ghost_topography)
+    z0 = problem.params.topography
+    return (z_left + (z[0] - z0[0]), z_right + (z[-1] - z0[-1]))
 
 
 @dataclass(frozen=True)
@@ -55,8 +60,9 @@ class Topography:
     """The bed ``Z_i`` at every interior particle (metres), ``Z >= lower``.
 
     ``smoothness = lam`` adds ``lam * sum_i (Z_{i+1} - Z_i)^2 / (x_{i+1} - x_i)`` (m^2, like the
-    misfits) to the loss. Open boundaries see the bed continued flat from the first and last
-    particle (walls and periodic ghosts copy their source particle anyway).
+    misfits) to the loss. At open boundaries the ghosts keep the scene's bed, moved by the
+    candidate's change at the first and last particle (walls and periodic ghosts copy their
+    source particle anyway).
     """
 
     initial: object = None  # None: the problem's topography
@@ -130,13 +136,15 @@ class Bump:
 def width_range(problem) -> tuple[float, float]:
     """The kernel widths the problem admits: wide enough to bridge the largest gap between
     particles, and reaching no further than the neighbourhood's capacity (both with a 0.1 %
-    margin; the pair reach and bridge of every weight family are proportional to ``l``)."""
+    margin; the pair reach and bridge of every weight family are proportional to ``l``). Widths
+    above the problem's own need a neighbourhood built for them: ``setup(..., max_ratio=...)``."""
     model = problem.model
     w0 = float(problem.params.kernel_width)
     lo, hi = 0.0, np.inf
     reach = model.weights.reach(model.kernel, w0)
     if reach is not None and np.isfinite(model.neighbourhood.radius):
-        hi = 0.999 * w0 * model.neighbourhood.radius / float(reach)
+        # never below the problem's own width (a neighbourhood built without max_ratio fits it exactly)
+        hi = max(0.999 * w0 * model.neighbourhood.radius / float(reach), w0)
     bridge = model.weights.bridge(model.kernel, w0)
     if bridge is not None:
         lo = 1.001 * w0 * model.largest_gap()[0] / float(bridge)
@@ -271,7 +279,8 @@ def _pick(quantity, h, q, z):
 
 @dataclass(frozen=True)
 class FinalState:
-    """The state at the end of the run (``time``): ``values[i]`` of ``quantity`` ("H" the free
+    """The state at ``time`` (the end of the run unless later observations go on):
+    ``values[i]`` of ``quantity`` ("H" the free
     surface, "h" the depth, "q" the discharge) at every particle. With a run long enough to
     settle it is the way to fit a steady state."""
 
@@ -401,17 +410,32 @@ def _observation_steps(observations, dt):
     return steps
 
 
+def _check_times(observations) -> np.ndarray:
+    """All observation times, each positive and finite."""
+    times = np.concatenate([np.atleast_1d(np.asarray(o.times, np.float64)) for o in observations])
+    if np.any(~np.isfinite(times)) or np.any(times <= 0):
+        raise JaxsphError(f"observation times must be positive and finite, got {times}")
+    return times
+
+
 def fixed_step(problem, observations, cfl: float, initial_state: State, params: Params) -> float:
-    """The largest step below ``cfl / max rate`` of the starting state that divides every
-    observation time: ``dt = T_c / ceil(T_c / dt_cfl)`` with ``T_c`` the spacing of the
-    observation times (their greatest common step on a grid of 1e-9 s)."""
+    """The largest step below ``cfl / max rate`` of the starting state (and the scene's
+    ``max_dt``) that divides every observation time: ``dt = T_c / ceil(T_c / dt_cfl)`` with
+    ``T_c`` the spacing of the observation times (their greatest common step on a 1e-9 s grid,
+    which must be at least 1e-6 of the last time)."""
+    times = _check_times(observations)
+    ticks = np.rint(times * 1e9).astype(np.int64)
+    common = int(np.gcd.reduce(ticks)) * 1e-9
+    if common < 1e-6 * times.max() or np.any(np.abs(ticks * 1e-9 - times) > 1e-12 * times):
+        raise JaxsphError(f"observation times {np.unique(times)} have no common spacing on a 1e-9 s "
+                          "grid that a step could divide; round them or pass dt")
     rate = float(np.max(problem.tendency(initial_state, params).rate))
     dt_cfl = cfl / rate if rate > 0 else np.inf
-    ticks = np.concatenate([np.rint(np.atleast_1d(np.asarray(o.times, np.float64)) * 1e9).astype(np.int64)
-                            for o in observations])
-    common = int(np.gcd.reduce(ticks)) * 1e-9
+    if problem.scene.max_dt is not None:
+        dt_cfl = min(dt_cfl, float(problem.scene.max_dt))
     if not np.isfinite(dt_cfl):
-        return common
+        raise JaxsphError("the starting state does not move (CFL rate 0) and the scene sets no "
+                          "max_dt, so no step follows from the CFL condition: pass dt")
     return common / math.ceil(common / dt_cfl)
 
 
@@ -443,7 +467,9 @@ def _layout(problem, fits) -> tuple[_Layout, np.ndarray]:
     outside = (start < lower) | (start > upper)
     if np.any(outside):
         i = int(np.argmax(outside))
-        raise JaxsphError(f"starting value {start[i]:.6g} is outside its bounds [{lower[i]:.6g}, {upper[i]:.6g}]")
+        owner = names[int(np.searchsorted(np.cumsum([v.size for v in starts]), i, side="right"))]
+        raise JaxsphError(f"{owner}: starting value {start[i]:.6g} is outside its bounds "
+                          f"[{lower[i]:.6g}, {upper[i]:.6g}]")
     layout = _Layout(tuple(fits), tuple(shapes), np.concatenate(scales), lower, upper)
     return layout, start
 
@@ -479,8 +505,14 @@ def make_loss(problem, fits, observations, *, dt: float, initial=None, integrato
     starting values, and the number of steps; pure and differentiable."""
     if not observations:
         raise JaxsphError("calibrate needs at least one observation")
+    if dt is None:
+        raise JaxsphError("make_loss needs a fixed time step dt (see fixed_step)")
+    check_dt(dt)
     layout, start = _layout(problem, fits)
     steps = _observation_steps(observations, dt)
+    if max(int(k.max()) for k in steps) > MAX_STEPS:
+        raise JaxsphError(f"the observations need more than {MAX_STEPS} steps of dt = {dt:.6g} s; "
+                          "pass a longer dt")
     wanted = sorted({int(k) for ks in steps for k in ks})
     n_steps = wanted[-1]
     stride = int(np.gcd.reduce(np.array(wanted)))
@@ -538,6 +570,7 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
     if not observations:
         raise JaxsphError("calibrate needs at least one observation")
     layout, start = _layout(problem, fit)
+    _check_times(observations)
     if dt is None:
         params0, state0 = candidate(problem, layout, jnp.asarray(start), initial)
         dt = fixed_step(problem, observations, cfl, state0, params0)
@@ -573,6 +606,9 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
         v = jnp.clip(optax.apply_updates(v, updates), lower, upper)
     bar.close()
     final = float(jax.jit(scaled_loss)(v))
+    if not math.isfinite(final):
+        raise JaxsphError(f"calibration: the loss after the last update is not finite ({final}); "
+                          "lower the step (cfl or dt) or tighten the bounds")
     values = np.asarray(v * scales)
     params, state0 = candidate(problem, layout, jnp.asarray(values), initial)
     return Calibration(_named(layout, values), params, state0, history, final, float(dt), n_steps,
@@ -594,8 +630,9 @@ def ensemble(problem, fit: Sequence, batch, n_steps: int, *, dt: float, initial:
     :class:`~jaxsph.solver.Rollout` (leading axis: members).
     """
     layout, _ = _layout(problem, fit)
-    batch = jnp.atleast_2d(jnp.asarray(batch, problem.model.dtype))
     size = sum(int(np.prod(shape)) for shape in layout.shapes)
+    batch = jnp.asarray(batch, problem.model.dtype)
+    batch = batch[:, None] if (size == 1 and batch.ndim == 1) else jnp.atleast_2d(batch)
     if batch.ndim != 2 or batch.shape[1] != size:
         raise JaxsphError(f"each ensemble member needs {size} values (one row per member), "
                           f"got an array of shape {batch.shape}")

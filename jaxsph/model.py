@@ -191,6 +191,9 @@ class Model:
         ``(left, right)`` pair, replaces the scene's values)."""
         nb = self.neighbourhood
         z_left, z_right = self.ghost_topography if ghosts is None else ghosts
+        if ghosts is not None and any(jnp.shape(v) != (nb.offsets,) for v in ghosts):
+            raise JaxsphError(f"ghost_topography needs {nb.offsets} values on each side, got shapes "
+                              f"{[jnp.shape(v) for v in ghosts]}")
         left = z_left if self.left.uses_scene_topography else topography[nb.left_source]
         right = z_right if self.right.uses_scene_topography else topography[nb.right_source]
         return jnp.concatenate([jnp.asarray(left, self.dtype), topography, jnp.asarray(right, self.dtype)])

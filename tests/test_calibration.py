@@ -109,6 +109,10 @@ def test_ensemble_members_equal_single_rollouts_and_ghosts_follow_the_bed():
     (dict(fit=[jaxsph.Topography(initial=-np.ones(30))]), "outside its bounds"),
     (dict(fit=[jaxsph.EffectCoefficient(0)]), "no effect number 0"),
     (dict(iterations=-1), "iterations"),
+    (dict(observations=[jaxsph.FinalState(0.0, np.zeros(30))]), "positive and finite"),
+    (dict(observations=[jaxsph.FinalState(1.0, np.zeros(30))], dt=0.0), "time step"),
+    (dict(observations=[jaxsph.Snapshots([1 / 3, 2 / 3], np.zeros((2, 30)))]), "common spacing"),
+    (dict(observations=[jaxsph.FinalState(1.0, np.zeros(30))], dt=1e-7), "more than"),
 ])
 def test_bad_calibration_input_is_refused(bad, message):
     p = jaxsph.setup("dam-stoker", 30)
@@ -142,3 +146,24 @@ def test_checkpointed_loss_with_saved_frames_equals_the_plain_one(bump_twin):
         for v, g in others:
             assert float(v) == float(v0)
             assert np.max(np.abs(np.asarray(g - g0))) <= 1e-12 * np.max(np.abs(np.asarray(g0)))
+
+
+def test_still_start_needs_a_step_and_kernel_width_starts_inside_its_box():
+    p = jaxsph.setup("dam-stoker", 30)
+    still = jaxsph.State(jnp.ones(30), jnp.zeros(30))
+    # still water still carries waves (rate > 0); only a dry, still bed gives no CFL step
+    assert fixed_step(p, [jaxsph.FinalState(1.0, 0)], 0.5, still, p.params) > 0
+    dry = jaxsph.State(jnp.zeros(30), jnp.zeros(30))
+    with pytest.raises(jaxsph.JaxsphError, match="pass dt"):
+        fixed_step(p, [jaxsph.FinalState(1.0, 0)], 0.5, dry, p.params)
+    # without max_ratio the neighbourhood fits the problem's width exactly: the box still holds it
+    low, high = jaxsph.KernelWidth().bounds(p)
+    assert low < float(p.params.kernel_width) <= high
+
+
+def test_ghost_topography_of_the_wrong_shape_is_refused():
+    p = jaxsph.setup("bump-subcritical", 30)
+    k = p.model.neighbourhood.offsets
+    bad = p.params._replace(ghost_topography=(jnp.zeros(k + 1), jnp.zeros(k + 1)))
+    with pytest.raises(jaxsph.JaxsphError, match="ghost_topography"):
+        p.rollout(2, params=bad, dt=0.01)
