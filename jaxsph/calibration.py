@@ -77,6 +77,9 @@ class Topography:
         return np.broadcast_to(np.asarray(z, np.float64), (problem.model.n,)).copy()
 
     def bounds(self, problem):
+        if self.lower is not None and self.lower < 0 and not problem.model.scheme.datum_free:
+            raise JaxsphError(f"Topography(lower={self.lower}): scheme {problem.model.scheme.name!r} "
+                              "needs Z >= 0; use lower >= 0 or a datum-free scheme")
         return self.lower, self.upper
 
     def scales(self, problem, start):
@@ -180,7 +183,9 @@ class KernelWidth:
 @dataclass(frozen=True)
 class EffectCoefficient:
     """The parameter of the scene's ``index``-th declared effect (a Manning ``n``, a Chezy
-    ``C``, a rain rate...), kept ``>= lower``. ``scale`` defaults to the starting value."""
+    ``C``, a rain rate...), kept ``>= lower`` (for a law whose coefficient must be positive,
+    such as Chezy's, at least 1e-6 of its starting value). ``scale`` defaults to the starting
+    value."""
 
     index: int = 0
     initial: float | None = None
@@ -203,6 +208,10 @@ class EffectCoefficient:
         return np.concatenate([np.ravel(np.asarray(v, np.float64)) for v in leaves])
 
     def bounds(self, problem):
+        effect = problem.model.effects[self.index] if 0 <= self.index < len(problem.model.effects) else None
+        if getattr(effect, "positive", False) and self.lower <= 0:
+            # e.g. Chezy: C = 0 would be infinite friction; keep C at least 1e-6 of its start
+            return 1e-6 * np.abs(self.start(problem)), None
         return self.lower, None
 
     def scales(self, problem, start):

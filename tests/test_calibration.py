@@ -167,3 +167,17 @@ def test_ghost_topography_of_the_wrong_shape_is_refused():
     bad = p.params._replace(ghost_topography=(jnp.zeros(k + 1), jnp.zeros(k + 1)))
     with pytest.raises(jaxsph.JaxsphError, match="ghost_topography"):
         p.rollout(2, params=bad, dt=0.01)
+
+
+def test_boxes_follow_the_physics():
+    chezy = jaxsph.Scene("chezy-dam", "dam break with Chezy friction", (0.0, 10.0),
+                         topography=lambda x: 0 * x,
+                         initial=lambda x, z, dtype: (np.where(x < 5, 0.005, 0.001), 0 * x),
+                         left=jaxsph.Wall(), right=jaxsph.Wall(), kind="unsteady", t_final=1.0,
+                         effects=(jaxsph.Chezy(40.0),))
+    p = jaxsph.setup(chezy, 30)
+    low, _ = jaxsph.EffectCoefficient(0).bounds(p)
+    assert np.all(np.asarray(low) > 0)  # C = 0 would be infinite friction
+    with pytest.raises(jaxsph.JaxsphError, match="needs Z >= 0"):
+        jaxsph.Topography(lower=-1.0).bounds(jaxsph.setup("dam-stoker", 30, scheme="poster"))
+    assert jaxsph.Topography(lower=-1.0).bounds(p) == (-1.0, None)  # wb is datum-free
