@@ -14,7 +14,8 @@ computed once per rollout by ``Model.freeze(params)``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+from dataclasses import dataclass, fields as dataclass_fields
 from functools import cached_property
 from typing import Callable, NamedTuple
 
@@ -121,6 +122,31 @@ class Model:
     dtype: object = jnp.float64
     effects: tuple = ()
     reconstruction: object = FirstOrder()  # jaxsph.reconstruction: FirstOrder() or Muscl(limiter)
+
+    # -- identity by value: equal configurations share one compiled driver ----------------
+    @cached_property
+    def _key(self) -> tuple:
+        """What the model is made of, as a hashable value: a digest of the host arrays
+        (particles, neighbourhood, ghost topography) and the configuration objects themselves
+        (frozen dataclasses compare by value; anything unhashable is taken by identity)."""
+        digest = hashlib.sha256()
+        for part in (self.particles, self.neighbourhood):
+            for field in dataclass_fields(part):
+                _digest_value(digest, getattr(part, field.name))
+        for z in self.ghost_topography:
+            _digest_value(digest, z)
+        config = (self.scheme, self.flux, self.kernel, self.weights, self.left, self.right,
+                  self.g, np.dtype(self.dtype).name, self.effects, self.reconstruction)
+        return (digest.hexdigest(),) + tuple(_hashable(c) for c in config)
+
+    def __hash__(self) -> int:
+        return hash(self._key)
+
+    def __eq__(self, other) -> bool:
+        """Models are equal when built from equal particles, neighbourhoods and
+        configuration, so a second ``setup`` of the same problem reuses the jitted drivers
+        (JAX keys them on static arguments by ``==`` and ``hash``)."""
+        return self is other or (isinstance(other, Model) and self._key == other._key)
 
     @property
     def n(self) -> int:
@@ -268,6 +294,39 @@ class Model:
         return EffectFields(x=jnp.asarray(self.particles.x, self.dtype),
                             w=frozen.operator.volumes,
                             Z=frozen.topography[K : K + n], g=self.g)
+
+
+class _ByIdentity:
+    """An unhashable configuration object, compared by identity in :attr:`Model._key`."""
+
+    __slots__ = ("obj",)
+
+    def __init__(self, obj):
+        self.obj = obj
+
+    def __hash__(self):
+        return id(self.obj)
+
+    def __eq__(self, other):
+        return isinstance(other, _ByIdentity) and other.obj is self.obj
+
+
+def _hashable(value):
+    try:
+        hash(value)
+    except TypeError:
+        return _ByIdentity(value)
+    return value
+
+
+def _digest_value(digest, value) -> None:
+    """Feed one field (array or scalar) into ``digest``, with its type, shape and bytes."""
+    if isinstance(value, np.ndarray):
+        array = np.ascontiguousarray(value)
+        digest.update(f"{array.dtype.str}{array.shape}".encode())
+        digest.update(array.tobytes())
+    else:
+        digest.update(repr((type(value).__name__, value)).encode())
 
 
 def check_order(scheme: Scheme, order, limiter):

@@ -342,30 +342,32 @@ def track_depth(model: Model, state: State, params: Params, t_final, *, integrat
     every step; for stability studies. The last step is shortened to land on ``t_final``; steps
     whose later stages break the CFL condition are retried (:func:`cfl_attempt`). It does not
     raise when the run fails: see ``Tracked.status``."""
-    method = get_integrator(integrator)
     check_cfl(cfl)
     check_max_dt(max_dt)
+    max_dt = None if max_dt is None else float(max_dt)
+    return _track(model, get_integrator(integrator), float(cfl), max_dt, state, params,
+                  jnp.asarray(t_final, model.dtype))
 
-    @jax.jit
-    def run(state0, params, t_stop):
-        frozen = model.freeze(params)
 
-        def body(c: Tracked):
-            a = cfl_attempt(model, frozen, c.state, c.t, c.shrink, integrator=method, cfl=cfl,
-                            t_stop=t_stop, max_dt=max_dt)
-            out, ok = a.out, a.accepted
-            return Tracked(keep_if(ok, out.state, c.state), jnp.where(ok, out.t, c.t),
-                           c.steps + ok, jnp.where(ok, jnp.minimum(c.min_depth, jnp.min(out.state.h)), c.min_depth),
-                           st.merge(c.status, jnp.where(ok, out.flags, 0), c.t, c.steps + 1),
-                           c.rejected + (~ok), a.shrink)
+@partial(jax.jit, static_argnames=("model", "method", "cfl", "max_dt"))
+def _track(model, method, cfl, max_dt, state0, params, t_stop) -> Tracked:
+    """The loop of :func:`track_depth`, compiled once per (model, integrator, CFL, ``max_dt``)."""
+    frozen = model.freeze(params)
 
-        t0 = jnp.asarray(0.0, model.dtype)
-        start = Tracked(state0, t0, jnp.asarray(0), jnp.min(state0.h),
-                        initial_status(model, state0, params, t0), jnp.asarray(0),
-                        jnp.asarray(1.0, model.dtype))
-        return jax.lax.while_loop(lambda c: (c.t < t_stop) & (c.status.flags & st.FATAL == 0), body, start)
+    def body(c: Tracked):
+        a = cfl_attempt(model, frozen, c.state, c.t, c.shrink, integrator=method, cfl=cfl,
+                        t_stop=t_stop, max_dt=max_dt)
+        out, ok = a.out, a.accepted
+        return Tracked(keep_if(ok, out.state, c.state), jnp.where(ok, out.t, c.t),
+                       c.steps + ok, jnp.where(ok, jnp.minimum(c.min_depth, jnp.min(out.state.h)), c.min_depth),
+                       st.merge(c.status, jnp.where(ok, out.flags, 0), c.t, c.steps + 1),
+                       c.rejected + (~ok), a.shrink)
 
-    return run(state, params, jnp.asarray(t_final, model.dtype))
+    t0 = jnp.asarray(0.0, model.dtype)
+    start = Tracked(state0, t0, jnp.asarray(0), jnp.min(state0.h),
+                    initial_status(model, state0, params, t0), jnp.asarray(0),
+                    jnp.asarray(1.0, model.dtype))
+    return jax.lax.while_loop(lambda c: (c.t < t_stop) & (c.status.flags & st.FATAL == 0), body, start)
 
 
 class _Loop(NamedTuple):

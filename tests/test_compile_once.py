@@ -1,0 +1,72 @@
+"""Identical problems share compiled drivers: a model is equal to another built from equal
+particles, neighbourhood and configuration (``Model.__eq__``), so JAX's caches keyed on the
+static model hit on a second ``setup`` instead of tracing and compiling again (issue 11)."""
+
+import contextlib
+
+import jax
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph import solver
+
+TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
+COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+
+
+@contextlib.contextmanager
+def compile_events():
+    """Collect the names of JAX's trace and backend-compile events fired inside the block."""
+    seen = []
+
+    def listener(name, duration, **kwargs):
+        if name in (TRACE_EVENT, COMPILE_EVENT):
+            seen.append(name)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield seen
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+
+
+@pytest.mark.parametrize("jitter", [0.0, 0.2])
+def test_second_setup_of_an_identical_problem_does_not_recompile(jitter):
+    first = jaxsph.setup("dam-stoker", 120, jitter=jitter, seed=3)
+    before = jaxsph.run(first, t_final=0.2)
+    size = solver._advance._cache_size()
+    second = jaxsph.setup("dam-stoker", 120, jitter=jitter, seed=3)
+    assert second.model is not first.model and second.model == first.model
+    with compile_events() as seen:
+        after = jaxsph.run(second, t_final=0.2)
+    assert seen == [], f"the second run traced or compiled again: {seen}"
+    assert solver._advance._cache_size() == size
+    np.testing.assert_array_equal(after.h, before.h)
+
+
+def test_track_depth_compiles_once_per_model():
+    problem = jaxsph.setup("dam-ritter", 80)
+    solver.track_depth(problem.model, problem.state0, problem.params, 0.05)
+    again = jaxsph.setup("dam-ritter", 80)
+    with compile_events() as seen:
+        solver.track_depth(again.model, again.state0, again.params, 0.05)
+    assert seen == []
+
+
+@pytest.mark.parametrize("change", [
+    dict(n_particles=121), dict(scheme="fv"), dict(jitter=0.2, seed=4), dict(ratio=1.5),
+    dict(order=2), dict(flux="rusanov"), dict(kernel="cubic-spline"),
+])
+def test_models_that_differ_are_not_equal(change):
+    base = dict(n_particles=120, jitter=0.2, seed=3)
+    first = jaxsph.setup("dam-stoker", **base)
+    other = jaxsph.setup("dam-stoker", **{**base, **change})
+    assert other.model != first.model
+
+
+def test_scenes_that_differ_only_in_topography_beyond_the_domain_are_not_equal():
+    """The ghost topography is part of the model (open boundaries read it)."""
+    a = jaxsph.setup("bump-subcritical", 60)
+    b = jaxsph.setup("lake-immersed", 60)
+    assert a.model != b.model
