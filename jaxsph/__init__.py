@@ -16,6 +16,8 @@ from .boundaries import Inflow, Outflow, Periodic, Transmissive, Wall
 from .budget import WaterBudget, water_budget
 from .calibration import (Bump, Calibration, EffectCoefficient, FinalState, Gauges, InitialDepth, KernelWidth,
                           Snapshots, Topography, calibrate, ensemble, lake_at_rest)
+from .ensembles import ensemble_rollout, host_devices
+from .ensembles import stack as stack_members
 from .effects import EFFECTS, Chezy, DarcyWeisbach, EffectFields, Manning, Rain, Term
 from .fluxes import FLUXES
 from .integrators import INTEGRATORS, ExplicitRK
@@ -35,6 +37,7 @@ __all__ = [
     "EFFECTS", "FLUXES", "INTEGRATORS", "KERNELS", "SCENES", "SCHEMES", "WEIGHTS",
     "Bump", "Calibration", "EffectCoefficient", "FinalState", "Gauges", "InitialDepth", "KernelWidth",
     "Snapshots", "Topography", "calibrate", "ensemble", "lake_at_rest",
+    "ensemble_rollout", "host_devices", "stack_members",
     "Chezy", "DarcyWeisbach", "accuracy_cost_study", "EffectFields", "ExplicitRK", "FiniteVolumeParticles", "Inflow",
     "JaxsphError", "Kernel", "KernelGradients", "Manning", "Model", "Outflow", "ParticleSet", "Params", "Periodic", "Problem", "Rain",
     "Result", "Rollout", "Scene", "State", "Status", "Term", "Transmissive", "Voronoi", "Wall", "WaterBudget",

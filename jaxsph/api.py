@@ -18,6 +18,8 @@ import numpy as np
 
 from ._errors import JaxsphError
 from .effects import describe, initial_parameters
+from .ensembles import _members as _ensemble_members
+from .ensembles import ensemble_rollout
 from .fluxes import DEFAULT_FLUX
 from .integrators import DEFAULT_INTEGRATOR, get_integrator
 from .kernels import DEFAULT_KERNEL, get_kernel
@@ -177,6 +179,44 @@ class Problem:
         if check and is_concrete(out.status.flags):
             out.status.raise_if_failed("the rollout")
         return out
+
+    def ensemble(self, n_steps: int, states: State | None = None, params: Params | None = None,
+                 check: bool = True, **options) -> Rollout:
+        """Many members in one compiled run (see :func:`jaxsph.ensembles.ensemble_rollout`):
+        ``states`` of shape ``(members, N)`` and/or ``params`` stacked over members
+        (:func:`jaxsph.ensembles.stack`); the other one is shared. Options as for
+        :meth:`rollout` plus ``devices``; ``dt=None`` takes one shared CFL step per step.
+        Every member's inputs are checked first, and with ``check=True`` a member whose
+        status is fatal raises, naming the member."""
+        states = self.state0 if states is None else states
+        params = self.params if params is None else params
+        members, state_axis, param_axis = _ensemble_members(self.model, states, params)
+        if all(is_concrete(v) for v in jax.tree_util.tree_leaves((states, params))):
+            for i in range(members):
+                member_state = states if state_axis is None else _member(states, i)
+                member_params = params if param_axis is None else _member(params, i)
+                try:
+                    check_state(member_state, self.model.n, self.model.dtype)
+                    check_params(member_params, self.model.n, self.model.scheme.datum_free)
+                    self.model.check_width(member_params.kernel_width)
+                except JaxsphError as error:
+                    raise JaxsphError(f"ensemble member {i}: {error}") from None
+        if "cfl" in options:
+            check_cfl(options["cfl"])
+        if options.get("dt") is not None and is_concrete(options["dt"]):
+            check_dt(options["dt"])
+        options.setdefault("max_dt", self.scene.max_dt)
+        check_max_dt(options["max_dt"])
+        out = ensemble_rollout(self.model, states, params, n_steps, **options)
+        if check and is_concrete(out.status.flags):
+            for i in range(members):
+                _member(out.status, i).raise_if_failed(f"ensemble member {i}")
+        return out
+
+
+def _member(tree, i: int):
+    """Member ``i`` of a pytree stacked over ensemble members."""
+    return jax.tree_util.tree_map(lambda leaf: leaf[i], tree)
 
 
 def _call_scene(scene: Scene, callback: str, *args):

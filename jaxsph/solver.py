@@ -110,7 +110,8 @@ def step_flags(new: State, t, t_new, dt, courant) -> jnp.ndarray:
 
 
 def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", cfl=0.9,
-         dt=None, t_stop=None, max_dt=None, with_stages=False, shrink=None, differentiate_dt=False):
+         dt=None, t_stop=None, max_dt=None, with_stages=False, shrink=None, differentiate_dt=False,
+         axis_name=None):
     """One time step from ``(state, t)``; ``residual`` is that of the incoming state.
 
     With ``t_stop`` the step is shortened so as to land exactly on ``t_stop``; ``max_dt`` caps a
@@ -127,6 +128,8 @@ def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", c
     k1 = model.tendency(state, frozen, t)
     if dt is None:
         dt = cfl_step(k1.rate, cfl)
+        if axis_name is not None:
+            dt = jax.lax.pmin(dt, axis_name)
         if not differentiate_dt:
             dt = jax.lax.stop_gradient(dt)
         if shrink is not None:
@@ -264,7 +267,7 @@ def nested_scan(body, carry, n_steps: int, levels: int):
 
 def rollout(model: Model, state: State, params: Params, n_steps: int, *, integrator="euler",
             dt=None, cfl=0.9, save_every: int = 0, checkpoint=False, t0=0.0,
-            max_dt=None) -> Rollout:
+            max_dt=None, axis_name=None) -> Rollout:
     """``n_steps`` steps by ``lax.scan`` (pure and differentiable in ``state`` and ``params``).
 
     ``dt``: a fixed step, or ``None`` for the CFL step recomputed every step, whose dependence
@@ -275,7 +278,7 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     :func:`nested_scan`); with ``save_every`` each saved interval is one checkpointed chunk,
     nested inside by as many of the ``L`` levels as its length calls for.
     Nothing raises inside the scan: ``Rollout.status`` records the first failure (see
-    :mod:`jaxsph.status`).
+    :mod:`jaxsph.status`). ``axis_name``: see :func:`step` (ensembles share one CFL step).
     """
     if isinstance(n_steps, bool) or not float(n_steps).is_integer() or int(n_steps) < 0:
         raise JaxsphError(f"number of steps must be a non-negative whole number, got {n_steps!r}")
@@ -294,7 +297,7 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     def body(carry, _):
         s, t, top, status, count, frozen = carry
         out = step(model, frozen, s, t, integrator=integrator, cfl=cfl, dt=dt, max_dt=max_dt,
-                   differentiate_dt=True)
+                   differentiate_dt=True, axis_name=axis_name)
         status = st.merge(status, out.flags, t, count + 1)
         return (out.state, out.t, jnp.maximum(top, out.courant), status, count + 1, frozen), None
 

@@ -1,0 +1,144 @@
+"""Ensembles: many members of one problem advanced by a single compiled rollout.
+
+A member is a pair (initial state, parameters); members differ in either or both. The run is
+``jax.vmap`` of :func:`jaxsph.solver.rollout` over the members, so every member takes the same
+number of steps:
+
+* with ``dt`` given, every member takes that fixed step;
+* with ``dt=None``, every step is one shared CFL step, the smallest of the members' own
+  ``CFL / max_i rate_i`` (a ``lax.pmin`` over the member axis), so that all members stay at the
+  same time and the ensemble's frames line up.
+
+Where JAX sees more than one device (on a CPU host: ``--xla_force_host_platform_device_count=D``
+in ``XLA_FLAGS`` before JAX starts; see :func:`host_devices`), the members are split evenly over
+the devices (a ``jax.sharding`` over the member axis), so that a host with two cores runs two
+halves of the ensemble side by side. Members count must then be a multiple of the device count;
+otherwise everything runs on the first device.
+
+The compiled driver is cached on the model's value (:class:`jaxsph.model.Model` compares by
+value) and the run's static choices, so a second ensemble of the same shape does not compile.
+"""
+
+from __future__ import annotations
+
+import os
+from functools import partial
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from ._errors import JaxsphError
+from .model import Model, Params, State
+from .solver import Rollout, check_save_steps, rollout
+
+#: name of the vmapped member axis (the axis the shared CFL step is reduced over)
+MEMBER_AXIS = "members"
+
+
+def stack(members: Sequence):
+    """One pytree with a leading member axis from a list of equal-shaped pytrees (states or
+    :class:`~jaxsph.model.Params`)."""
+    members = list(members)
+    if not members:
+        raise JaxsphError("an ensemble needs at least one member")
+    return jax.tree_util.tree_map(lambda *leaves: jnp.stack([jnp.asarray(v) for v in leaves]), *members)
+
+
+def host_devices(count: int) -> None:
+    """Ask JAX for ``count`` CPU devices (one per core to use for ensemble members).
+
+    Only possible before JAX has started its CPU backend (i.e. before the first array is
+    made); it appends ``--xla_force_host_platform_device_count`` to ``XLA_FLAGS``. Raises if
+    the backend is already running with a different count."""
+    count = int(count)
+    if count < 1:
+        raise JaxsphError(f"host device count must be at least 1, got {count}")
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        have = len(jax.devices("cpu"))
+        if have != count:
+            raise JaxsphError(f"JAX's CPU backend already runs with {have} device(s); call "
+                              f"host_devices({count}) before any JAX array is made, or set "
+                              f"XLA_FLAGS=--xla_force_host_platform_device_count={count}")
+        return
+    flags = [f for f in os.environ.get("XLA_FLAGS", "").split()
+             if not f.startswith("--xla_force_host_platform_device_count")]
+    os.environ["XLA_FLAGS"] = " ".join(flags + [f"--xla_force_host_platform_device_count={count}"])
+
+
+def _members(model: Model, states: State, params: Params) -> tuple[int, int | None, int | None]:
+    """Number of members and whether states / parameters carry the member axis."""
+    state_batched = np.ndim(states.h) == 2
+    params_batched = np.ndim(params.topography) == 2
+    if np.ndim(states.h) not in (1, 2) or np.ndim(states.q) != np.ndim(states.h):
+        raise JaxsphError(f"ensemble states must be (h, q) arrays of shape (N,) or (members, N), "
+                          f"got {np.shape(states.h)} and {np.shape(states.q)}")
+    if not (state_batched or params_batched):
+        raise JaxsphError("an ensemble needs a member axis: give states of shape (members, N) "
+                          "or parameters stacked over members (jaxsph.ensembles.stack)")
+    sizes = set()
+    if state_batched:
+        sizes.add(np.shape(states.h)[0])
+        if np.shape(states.q) != np.shape(states.h) or np.shape(states.h)[1] != model.n:
+            raise JaxsphError(f"ensemble states must have shape (members, {model.n}), got "
+                              f"{np.shape(states.h)} and {np.shape(states.q)}")
+    if params_batched:
+        for leaf in jax.tree_util.tree_leaves(params):
+            if np.ndim(leaf) < 1:
+                raise JaxsphError("stacked ensemble parameters need the member axis on every leaf "
+                                  "(kernel width included); build them with jaxsph.ensembles.stack")
+            sizes.add(np.shape(leaf)[0])
+    if len(sizes) != 1:
+        raise JaxsphError(f"ensemble members disagree in number: leading axes {sorted(sizes)}")
+    members = sizes.pop()
+    if members < 1:
+        raise JaxsphError("an ensemble needs at least one member")
+    return members, (0 if state_batched else None), (0 if params_batched else None)
+
+
+@partial(jax.jit, static_argnames=("model", "n_steps", "integrator", "fixed_dt", "cfl",
+                                   "save_every", "max_dt", "state_axis", "param_axis"))
+def _run(model, n_steps, integrator, fixed_dt, cfl, save_every, max_dt, state_axis, param_axis,
+         states, params, dt):
+    def member(state, member_params):
+        return rollout(model, state, member_params, n_steps, integrator=integrator,
+                       dt=dt if fixed_dt else None, cfl=cfl, save_every=save_every, max_dt=max_dt,
+                       axis_name=None if fixed_dt else MEMBER_AXIS)
+
+    return jax.vmap(member, in_axes=(state_axis, param_axis), axis_name=MEMBER_AXIS)(states, params)
+
+
+def _place(tree, axis, members: int, devices):
+    """Put ``tree`` on ``devices``: split along the member axis, or copied to each if shared."""
+    if len(devices) < 2 or members % len(devices):
+        return tree
+    mesh = Mesh(np.asarray(devices), (MEMBER_AXIS,))
+    spec = PartitionSpec(MEMBER_AXIS) if axis == 0 else PartitionSpec()
+    return jax.device_put(tree, NamedSharding(mesh, spec))
+
+
+def ensemble_rollout(model: Model, states: State, params: Params, n_steps: int, *,
+                     integrator: str = "euler", dt=None, cfl: float = 0.9, save_every: int = 0,
+                     max_dt=None, devices=None) -> Rollout:
+    """Advance every member ``n_steps`` steps; returns a :class:`~jaxsph.solver.Rollout` whose
+    leaves carry the member axis first (one status per member).
+
+    ``states``: one :class:`~jaxsph.model.State` shared by all members, or one with arrays of
+    shape ``(members, N)``. ``params``: one :class:`~jaxsph.model.Params`, or parameters stacked
+    over the members (:func:`stack`). ``dt``: a fixed step, or ``None`` for the shared CFL step.
+    ``devices``: where to split the members (default: all of JAX's devices of the default kind).
+    """
+    if isinstance(n_steps, bool) or not float(n_steps).is_integer() or int(n_steps) < 0:
+        raise JaxsphError(f"number of steps must be a non-negative whole number, got {n_steps!r}")
+    members, state_axis, param_axis = _members(model, states, params)
+    devices = list(jax.devices() if devices is None else devices)
+    states = _place(states, state_axis, members, devices)
+    params = _place(params, param_axis, members, devices)
+    fixed_dt = dt is not None
+    return _run(model, int(n_steps), integrator, fixed_dt, float(cfl), check_save_steps(save_every),
+                None if max_dt is None else float(max_dt), state_axis, param_axis, states, params,
+                jnp.asarray(dt if fixed_dt else 0.0, model.dtype))
