@@ -1,59 +1,172 @@
-"""Throughput of the forward step: particle-updates per second.
+"""Throughput of the forward step, per scheme, problem size and core count, and of ensembles.
 
-    python benchmarks/throughput.py [--sizes 1000 10000 100000] [--schemes wb hydrostatic hydrodynamic fv] [--steps S]
+    python benchmarks/throughput.py [--sizes 10000 100000 1000000] [--schemes wb fv ...]
+                                    [--cores 1 2] [--members 8] [--ensemble-n 10000]
+                                    [--dtype float64] [--steps S] [--repeats R]
 
 Configuration (issue 2): first order, explicit Euler, CFL step recomputed every step, Wendland C2,
-l = 1.3 dx, float64, HLL, scene ``dam-stoker`` (walls). The rollout is a ``lax.scan`` of a fixed
-number of steps, compiled once (compile time reported separately) and timed warm as the best
-of several repetitions. particle-updates/s = N * steps / wall seconds.
+l = 1.3 dx, HLL, scene ``dam-stoker`` (walls), float64 unless ``--dtype float32``. A rollout is
+a ``lax.scan`` of a fixed number of steps, compiled once (compile time reported separately)
+and timed warm as the best of ``--repeats`` runs. particle-updates/s = N * steps / wall seconds.
+
+Every row runs in its own process, so that its peak memory can be read and its core count
+set: "1 core" pins the process to CPU 0 before JAX starts (XLA then makes a one-thread pool),
+"2 cores" leaves both (XLA splits large fusions over two threads).
+
+Tables:
+1. schemes x N x cores: compile s, run s, M updates/s, peak resident memory per particle
+   (peak RSS of the process minus that of a 1 000-particle run, divided by N);
+2. ensembles at ``--ensemble-n``: one run against ``--members`` members in one compiled run
+   (``Problem.ensemble``, one shared CFL step), on one device (vmap; XLA threads) and split
+   over two host devices, with total and per-member rates and the ratio to the single run
+   on two cores and on one core.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
-import time
+import subprocess
+import sys
 
-import jax
-import numpy as np
-
-import jaxsph
-
-jaxsph.enable_x64()  # float64 runs need JAX's 64-bit mode; importing jaxsph leaves it alone
+CHILD = "--child"
 
 
-def measure(scheme: str, n: int, steps: int, repeats: int = 3):
-    problem = jaxsph.setup("dam-stoker", n, scheme=scheme, ratio=1.3)
-    run = jax.jit(lambda state, params: problem.rollout(steps, state, params, cfl=0.9).state)
+def child(spec: dict) -> dict:
+    """Measure one configuration in this process (called with ``--child``)."""
+    if spec["cores"] == 1:
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    if spec.get("devices", 1) > 1:
+        import jaxsph
+        jaxsph.host_devices(spec["devices"])
+    import resource
+    import time
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxsph
+
+    jaxsph.enable_x64()
+
+    def rss() -> int:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+    n, steps, members = spec["n"], spec["steps"], spec.get("members", 0)
+    problem = jaxsph.setup("dam-stoker", n, scheme=spec["scheme"], ratio=1.3, dtype=spec["dtype"])
+    before = rss()
+    if members:
+        scale = jnp.linspace(0.9, 1.1, members, dtype=problem.model.dtype)[:, None]
+        states = jaxsph.State(problem.state0.h[None] * scale, jnp.zeros((members, n), problem.model.dtype))
+        devices = jax.devices()[: spec["devices"]]
+
+        def run():
+            return problem.ensemble(steps, states, cfl=0.9, check=False, devices=devices).state
+    else:
+        compiled_holder = {}
+
+        def run():
+            if "c" not in compiled_holder:
+                fn = jax.jit(lambda s, p: problem.rollout(steps, s, p, cfl=0.9, check=False).state)
+                compiled_holder["c"] = fn.lower(problem.state0, problem.params).compile()
+            return compiled_holder["c"](problem.state0, problem.params)
+
     start = time.perf_counter()
-    compiled = run.lower(problem.state0, problem.params).compile()
-    compile_s = time.perf_counter() - start
-    jax.block_until_ready(compiled(problem.state0, problem.params))
+    jax.block_until_ready(run())  # compile and first run
+    first = time.perf_counter() - start
     best = np.inf
-    for _ in range(repeats):
+    for _ in range(spec["repeats"]):
         start = time.perf_counter()
-        jax.block_until_ready(compiled(problem.state0, problem.params))
+        jax.block_until_ready(run())
         best = min(best, time.perf_counter() - start)
-    return compile_s, best, n * steps / best
+    return dict(spec, compile_s=max(first - best, 0.0), run_s=best,
+                rate=max(members, 1) * n * steps / best, rss=rss(), rss_before=before)
+
+
+def measure(spec: dict) -> dict:
+    """Run :func:`child` in a fresh interpreter and return what it measured."""
+    done = subprocess.run([sys.executable, __file__, CHILD, json.dumps(spec)], capture_output=True,
+                          text=True, env={k: v for k, v in os.environ.items() if k != "XLA_FLAGS"})
+    if done.returncode:
+        return dict(spec, error=done.stderr.strip().splitlines()[-1] if done.stderr.strip() else "failed")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def default_steps(n: int) -> int:
+    return max(50, int(2e7 // n))
+
+
+def throughput_table(args) -> None:
+    print(f"\n## Throughput ({args.dtype}; M particle-updates/s; memory: peak resident bytes per particle)\n")
+    print(f"{'scheme':13s} {'N':>9s} {'cores':>5s} {'steps':>6s} {'compile s':>9s} {'run s':>7s} "
+          f"{'M upd/s':>8s} {'B/particle':>10s}")
+    for scheme in args.schemes:
+        baseline = measure(dict(scheme=scheme, n=1000, steps=50, cores=2, repeats=1, dtype=args.dtype))
+        for n in args.sizes:
+            rates = {}
+            for cores in args.cores:
+                spec = dict(scheme=scheme, n=n, steps=args.steps or default_steps(n), cores=cores,
+                            repeats=args.repeats, dtype=args.dtype)
+                r = measure(spec)
+                if "error" in r:
+                    print(f"{scheme:13s} {n:9d} {cores:5d}  failed: {r['error']}", flush=True)
+                    continue
+                rates[cores] = r["rate"]
+                per = (r["rss"] - baseline.get("rss", 0)) / n
+                print(f"{scheme:13s} {n:9d} {cores:5d} {r['steps']:6d} {r['compile_s']:9.2f} {r['run_s']:7.3f} "
+                      f"{r['rate'] / 1e6:8.1f} {per:10.0f}", flush=True)
+            if len(rates) == 2:
+                print(f"{'':13s} {'':9s} {'':5s} two cores / one: {rates[2] / rates[1]:.2f}x", flush=True)
+
+
+def ensemble_table(args) -> None:
+    n, members = args.ensemble_n, args.members
+    steps = args.steps or max(50, int(2e6 // n))
+    print(f"\n## Ensembles: wb, N = {n}, {steps} steps, shared CFL step ({args.dtype})\n")
+    print(f"{'run':34s} {'M upd/s total':>13s} {'per member':>10s} {'vs 1 run, 2 cores':>17s} "
+          f"{'vs 1 run, 1 core':>16s}")
+    base = dict(scheme="wb", n=n, steps=steps, repeats=args.repeats, dtype=args.dtype)
+    single2 = measure(dict(base, cores=2))
+    single1 = measure(dict(base, cores=1))
+    rows = [("one run, 2 cores", single2, 1), ("one run, 1 core", single1, 1),
+            (f"{members} members, 1 device (vmap)", measure(dict(base, cores=2, members=members, devices=1)), members),
+            (f"{members} members, 2 host devices", measure(dict(base, cores=2, members=members, devices=2)), members)]
+    for name, r, m in rows:
+        if "error" in r:
+            print(f"{name:34s} failed: {r['error']}")
+            continue
+        print(f"{name:34s} {r['rate'] / 1e6:13.1f} {r['rate'] / m / 1e6:10.1f} "
+              f"{r['rate'] / single2['rate']:16.2f}x {r['rate'] / single1['rate']:15.2f}x", flush=True)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000])
-    parser.add_argument("--schemes", nargs="+", default=["wb", "hydrostatic", "hydrodynamic", "fv"])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
+    parser.add_argument("--schemes", nargs="+", default=["wb", "hydrostatic", "hydrodynamic", "fv", "poster", "naive"])
+    parser.add_argument("--cores", type=int, nargs="+", default=[1, 2], choices=[1, 2])
+    parser.add_argument("--members", type=int, default=8)
+    parser.add_argument("--ensemble-n", type=int, default=10_000)
+    parser.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     parser.add_argument("--steps", type=int, default=0, help="steps per run (default: about 2e7 / N, at least 50)")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--skip", nargs="*", default=[], choices=["throughput", "ensembles"])
     args = parser.parse_args(argv)
-    print(f"# jaxsph {jaxsph.__version__}, jax {jax.__version__}, {jax.devices()[0].platform}, "
-          f"{os.cpu_count()} CPUs, {platform.processor() or platform.machine()}")
-    print(f"{'scheme':12s} {'N':>8s} {'steps':>6s} {'compile s':>10s} {'run s':>8s} {'M updates/s':>12s}")
-    for scheme in args.schemes:
-        for n in args.sizes:
-            steps = args.steps or max(50, int(2e7 // n))
-            compile_s, run_s, rate = measure(scheme, n, steps, args.repeats)
-            print(f"{scheme:12s} {n:8d} {steps:6d} {compile_s:10.2f} {run_s:8.3f} {rate / 1e6:12.2f}", flush=True)
+    import jax
+
+    import jaxsph
+    print(f"# jaxsph {jaxsph.__version__}, jax {jax.__version__}, {platform.processor() or platform.machine()}, "
+          f"{len(os.sched_getaffinity(0))} cores available")
+    if "throughput" not in args.skip:
+        throughput_table(args)
+    if "ensembles" not in args.skip:
+        ensemble_table(args)
 
 
 if __name__ == "__main__":
-    main()
+    if len(sys.argv) == 3 and sys.argv[1] == CHILD:
+        print(json.dumps(child(json.loads(sys.argv[2]))))
+    else:
+        main()
