@@ -16,6 +16,9 @@ set: "1 core" pins the process to CPU 0 before JAX starts (XLA then makes a one-
 Tables:
 1. schemes x N x cores: compile s, run s, M updates/s, peak resident memory per particle
    (peak RSS of the process minus that of a 1 000-particle run, divided by N);
+With ``--gpu`` every row runs on JAX's GPU instead (``benchmarks/gpu.sh``), memory being the
+device's peak allocation.
+
 2. ensembles at ``--ensemble-n``: one run against ``--members`` members in one compiled run
    (``Problem.ensemble``, one shared CFL step), on one device (vmap; XLA threads) and split
    over two host devices, with total and per-member rates and the ratio to the single run
@@ -38,6 +41,7 @@ def child(spec: dict) -> dict:
     """Measure one configuration in this process (called with ``--child``)."""
     if spec["cores"] == 1:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    gpu = spec["cores"] == 0
     if spec.get("devices", 1) > 1:
         import jaxsph
         jaxsph.host_devices(spec["devices"])
@@ -53,6 +57,9 @@ def child(spec: dict) -> dict:
     jaxsph.enable_x64()
 
     def rss() -> int:
+        """Peak resident memory of the process, or on a GPU the device's peak allocation."""
+        if gpu:
+            return int((jax.devices()[0].memory_stats() or {}).get("peak_bytes_in_use", 0))
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
     n, steps, members = spec["n"], spec["steps"], spec.get("members", 0)
@@ -100,14 +107,16 @@ def default_steps(n: int) -> int:
 
 
 def throughput_table(args) -> None:
-    print(f"\n## Throughput ({args.dtype}; M particle-updates/s; memory: peak resident bytes per particle)\n")
+    where = "GPU memory: peak bytes in use" if args.gpu else "memory: peak resident"
+    print(f"\n## Throughput ({args.dtype}; M particle-updates/s; {where} bytes per particle)\n")
     print(f"{'scheme':13s} {'N':>9s} {'cores':>5s} {'steps':>6s} {'compile s':>9s} {'run s':>7s} "
           f"{'M upd/s':>8s} {'B/particle':>10s}")
     for scheme in args.schemes:
-        baseline = measure(dict(scheme=scheme, n=1000, steps=50, cores=2, repeats=1, dtype=args.dtype))
+        baseline = measure(dict(scheme=scheme, n=1000, steps=50, cores=0 if args.gpu else 2, repeats=1,
+                                dtype=args.dtype))
         for n in args.sizes:
             rates = {}
-            for cores in args.cores:
+            for cores in ([0] if args.gpu else args.cores):
                 spec = dict(scheme=scheme, n=n, steps=args.steps or default_steps(n), cores=cores,
                             repeats=args.repeats, dtype=args.dtype)
                 r = measure(spec)
@@ -129,6 +138,16 @@ def ensemble_table(args) -> None:
     print(f"{'run':34s} {'M upd/s total':>13s} {'per member':>10s} {'vs 1 run, 2 cores':>17s} "
           f"{'vs 1 run, 1 core':>16s}")
     base = dict(scheme="wb", n=n, steps=steps, repeats=args.repeats, dtype=args.dtype)
+    if args.gpu:
+        single = measure(dict(base, cores=0))
+        for name, r, m in (("one run, GPU", single, 1),
+                           (f"{members} members, GPU (vmap)", measure(dict(base, cores=0, members=members, devices=1)), members)):
+            if "error" in r:
+                print(f"{name:34s} failed: {r['error']}")
+                continue
+            print(f"{name:34s} {r['rate'] / 1e6:13.1f} {r['rate'] / m / 1e6:10.1f} "
+                  f"{r['rate'] / single['rate']:16.2f}x {'':>16s}", flush=True)
+        return
     single2 = measure(dict(base, cores=2))
     single1 = measure(dict(base, cores=1))
     rows = [("one run, 2 cores", single2, 1), ("one run, 1 core", single1, 1),
@@ -153,20 +172,26 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=0, help="steps per run (default: about 2e7 / N, at least 50)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--skip", nargs="*", default=[], choices=["throughput", "ensembles"])
+    parser.add_argument("--gpu", action="store_true",
+                        help="run every row on JAX's GPU (cores column 0); refuses to run without one")
     args = parser.parse_args(argv)
     import jax
 
     import jaxsph
+    if args.gpu and jax.devices()[0].platform != "gpu":
+        print(f"no GPU visible to JAX (its default device is {jax.devices()[0].platform}): nothing measured")
+        return 1
     print(f"# jaxsph {jaxsph.__version__}, jax {jax.__version__}, {platform.processor() or platform.machine()}, "
           f"{len(os.sched_getaffinity(0))} cores available")
     if "throughput" not in args.skip:
         throughput_table(args)
     if "ensembles" not in args.skip:
         ensemble_table(args)
+    return 0
 
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == CHILD:
         print(json.dumps(child(json.loads(sys.argv[2]))))
     else:
-        main()
+        sys.exit(main())
