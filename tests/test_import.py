@@ -28,7 +28,9 @@ def profile(frame, event, arg):
 sys.setprofile(profile)
 import jaxsph
 sys.setprofile(None)
+from jax._src import xla_bridge
 out = {"x64_after_import": bool(jax.config.read("jax_enable_x64")),
+       "backend_started_at_import": bool(xla_bridge.backends_are_initialized()),
        "shock_solver_calls_at_import": len(calls)}
 
 def refusal(fn):
@@ -72,6 +74,11 @@ def probe():
 
 def test_import_leaves_x64_off(probe):
     assert probe["x64_after_import"] is False
+
+
+def test_import_starts_no_jax_backend(probe):
+    """So that ``jaxsph.host_devices(n)`` can still ask for n CPU devices after the import."""
+    assert probe["backend_started_at_import"] is False
 
 
 def test_import_does_not_solve_for_the_shock(probe):
