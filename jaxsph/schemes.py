@@ -90,8 +90,9 @@ import jax
 import jax.numpy as jnp
 
 from ._errors import JaxsphError
-from .fluxes import max_speed, wave_speeds
+from .fluxes import hll, max_speed, wave_speeds
 from .operators import PairOperator, abs_pair_sum, pair_sum
+from .wb_adjoint import wb_tendency
 from .weights import KernelGradients, Voronoi
 
 #: depth below which the velocity ``q/h`` is taken as zero (metres)
@@ -280,7 +281,9 @@ def _calm(f: Fields, film) -> Fields:
     return f._replace(h=jnp.where(film, 1.0, f.h), H=jnp.where(film, f.Z + 1.0, f.H))
 
 
-def wb(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
+def wb(f: Fields, op: PairOperator, g, flux, pairs=None, custom_adjoint=True) -> Tendency:
+    if custom_adjoint and pairs is None and flux is hll:  # same values; hand-written reverse mode
+        return Tendency(*wb_tendency(f.h, f.q, f.Z, op.right_weighted, op.left_weighted, g))
     film = f.h <= FILM_DEPTH
     calm = _calm(f, film)
     mass, mom_l, mom_r, lam = [], [], [], []

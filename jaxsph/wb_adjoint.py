@@ -1,0 +1,285 @@
+"""Reverse mode of the ``wb`` scheme at first order with HLL, written out by hand (issue 10).
+
+``jax.grad`` of a rollout differentiates every step's right-hand side. Left to itself, JAX keeps
+some two hundred intermediate arrays per step for the backward pass and XLA runs the
+transposed step as several hundred small kernels, so that a gradient cost 10-14 forward runs.
+:func:`wb_tendency` is the same function as :func:`jaxsph.schemes.wb` (its forward pass *is*
+that code, so values are bit for bit those of the scheme) with a ``jax.custom_vjp`` whose
+backward pass keeps only the step's inputs ``(h, q, Z, weights)``, recomputes the pair
+quantities and applies the chain rule below row by row. On the 2-core development machine
+(``benchmarks/gradients.py``, bump-subcritical, 2 000 Euler steps, plain scan) this took a
+gradient from 31x to 11x a forward run at N = 10 000, and its peak memory from 18.5 GB to
+1.0 GB; at N = 1 000 from 14x to 11x.
+
+Notation as in :mod:`jaxsph.schemes`; per row ``k`` the pairs ``(a, a + k)`` have a left (L) and
+a right (R) particle, ``bar`` marks a cotangent. With the pair terms ``M = x F0``,
+``T_L = x F1``, ``T_R = x (F1 - dp)``, the speed ``lambda = max(-s_L, s_R)`` and the pair sums
+``dh = -2 S(M, M)``, ``dq = -2 S(T_L, T_R)``, ``rate = 2 |S|(lambda)``:
+
+* pair sums: ``Mbar = -2 (w_R dh_L - w_L dh_R)``, ``T_Lbar = -2 w_R dq_L``,
+  ``T_Rbar = 2 w_L dq_R``, ``lambdabar = 2 (|w_R| r_L + |w_L| r_R)``, where ``dh_L`` is the
+  cotangent of ``dh`` at the pair's left particle (``K + p = a``) and ``dh_R`` at its right one,
+  ``w_R, w_L`` the stored weights; and ``w_Rbar = -2 (dh_L M + dq_L T_L) + 2 sign(w_R) r_L lambda``,
+  ``w_Lbar = 2 (dh_R M + dq_R T_R) + 2 sign(w_L) r_R lambda`` (the kernel-width path; ``sign(0) = 1``, as JAX differentiates ``|x|``);
+* pair terms: ``xbar = Mbar F0 + T_Lbar F1 + T_Rbar (F1 - dp)``, ``F0bar = x Mbar``,
+  ``F1bar = x (T_Lbar + T_Rbar)``, ``dpbar = -x T_Rbar``; the upwind ``x`` passes ``xbar`` to the
+  upwind side's ``X'`` (half to each where ``F0 = 0``, as ``jnp.where`` of the mean does);
+* HLL, ``F = f_L + s_L w / sigma`` with ``w = s_R (phi_R - phi_L) - (f_R - f_L)`` and
+  ``sigma = s_R - s_L`` (where ``sigma > 0``): ``s_Lbar += Fbar w / sigma``,
+  ``wbar = Fbar s_L / sigma``, ``sigmabar = -Fbar s_L w / sigma^2``, and ``w`` passes ``wbar``
+  on to ``s_R``, ``phi`` and ``f``;
+* ``dp = g/2 (p_R - p_L)(p_R + p_L)``: ``p_Rbar += g p_R dpbar``, ``p_Lbar -= g p_L dpbar``;
+* the branch select (shoreline pairs take the hydrostatic inputs) sends each cotangent to the
+  branch in use; ``min``/``max`` send it to the smaller/larger argument and split it evenly on
+  a tie, and ``sqrt(max(v, 0))`` has derivative 0 at 0, all as JAX's own rules do, so that the
+  gradient (kinks included, see the README) is the one ``jax.vjp`` of the scheme gives;
+* per particle: ``H = h + Z``, ``u = q / h`` (0 below ``DRY_DEPTH``), ``c = sqrt(g h)``, and the
+  calm replacement of films (``h = 1``, ``H = Z + 1``) that only the unused wet branch of
+  shoreline pairs reads.
+
+``tests/test_wb_adjoint.py`` checks this backward pass against ``jax.vjp`` of the plain scheme on
+wet, dry, moving and tied states, to round-off.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from .operators import PairOperator
+
+
+def _to_arg(x, y, z):
+    """The share of the cotangent of ``z = min(x, y)`` (or ``max``) that goes to ``x``: 1 where
+    ``x`` alone is selected, 1/2 on a tie, 0 otherwise (JAX's rule for ``lax.min``/``lax.max``)."""
+    return jnp.where(x == z, jnp.where(y == z, 0.5, 1.0), 0.0)
+
+
+def _abs_slope(x):
+    """``d|x|/dx`` as JAX takes it: 1 for ``x >= 0`` (zero included), -1 below."""
+    return jnp.where(x >= 0, 1.0, -1.0)
+
+
+def _pad_at(values, before: int, length: int):
+    """``values`` placed at ``[before, before + len)`` of a zero array of ``length``."""
+    return jnp.pad(values, (before, length - before - values.shape[0]))
+
+
+def _shift_into(total, values, start: int):
+    """``total[start : start + len(values)] += values``."""
+    return total + _pad_at(values, start, total.shape[0])
+
+
+def _forward(h, q, Z, right_weighted, left_weighted, g):
+    from .fluxes import hll
+    from .schemes import fields, wb
+
+    op = PairOperator(right_weighted, left_weighted, jnp.zeros(0, h.dtype))
+    k = wb(fields(h, q, Z, g), op, g, hll, custom_adjoint=False)
+    return k.dh, k.dq, k.rate
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(5,))
+def wb_tendency(h, q, Z, right_weighted, left_weighted, g):
+    """``(dh, dq, rate)`` of ``wb`` (first order, HLL) over the extended arrays ``h, q, Z`` and
+    the stored pair weights; differentiated by the hand-written backward pass of this module."""
+    return _forward(h, q, Z, right_weighted, left_weighted, g)
+
+
+def _wb_fwd(h, q, Z, right_weighted, left_weighted, g):
+    return _forward(h, q, Z, right_weighted, left_weighted, g), (h, q, Z, right_weighted, left_weighted)
+
+
+def _wb_bwd(g, saved, cotangents):
+    from .schemes import DRY_DEPTH, FILM_DEPTH
+
+    h, q, Z, right_weighted, left_weighted = saved
+    g_dh, g_dq, g_rate = cotangents
+    K, m = right_weighted.shape
+
+    # per-particle fields, as schemes.fields and schemes._calm compute them
+    H = h + Z
+    wet = h > DRY_DEPTH
+    h_safe = jnp.where(wet, h, 1.0)
+    u = jnp.where(wet, q / h_safe, 0.0)
+    gh = g * h
+    positive = gh > 0
+    c = jnp.where(positive, jnp.sqrt(jnp.where(positive, gh, 1.0)), 0.0)
+    film = h <= FILM_DEPTH
+    h_calm = jnp.where(film, 1.0, h)
+    H_calm = jnp.where(film, Z + 1.0, H)
+
+    # keep(v) is v itself (v / 1 is exact), but a division, which XLA's CPU backend stores
+    # instead of copying it into every kernel that reads it (it copies cheap expressions:
+    # without these, two kernels of the backward pass held most of the pair computation).
+    # ``one`` is exactly 1 (for a finite state) but no constant XLA could fold away.
+    one = 1.0 + 0.0 * h[0]
+
+    def keep(v):
+        return v / one
+
+    zero = jnp.zeros_like(h)
+    bar_u, bar_c, bar_H, bar_hc, bar_Hc, bar_Z = zero, zero, zero, zero, zero, zero
+    bar_rw, bar_lw = [], []
+    for k in range(1, K + 1):
+        L, R = slice(0, m), slice(k, k + m)
+        hL, hR, ZL, ZR, HL, HR = h[L], h[R], Z[L], Z[R], H[L], H[R]
+        uL, uR, cL, cR = u[L], u[R], c[L], c[R]
+        shore = jnp.minimum(hL, hR) <= FILM_DEPTH
+        z_ref, z_star = jnp.minimum(ZL, ZR), jnp.maximum(ZL, ZR)
+
+        # wet branch: the flat system in the pair's frame (calm films)
+        HpL, HpR = H_calm[L] - z_ref, H_calm[R] - z_ref
+        okL, okR = HpL > 0, HpR > 0
+        HpL_safe, HpR_safe = jnp.where(okL, HpL, 1.0), jnp.where(okR, HpR, 1.0)
+        XL = jnp.where(okL, h_calm[L] / HpL_safe, 0.0)
+        XR = jnp.where(okR, h_calm[R] / HpR_safe, 0.0)
+        a_w, b_w = uL - cL, uR - cR
+        lo_w = jnp.minimum(a_w, b_w)
+        c_w, d_w = uL + cL, uR + cR
+        hi_w = jnp.maximum(c_w, d_w)
+
+        # dry branch: hydrostatic reconstruction at z_star
+        raw_l, raw_r = HL - z_star, HR - z_star
+        sL, sR = jnp.maximum(raw_l, 0.0), jnp.maximum(raw_r, 0.0)
+        pos_l, pos_r = g * sL > 0, g * sR > 0
+        csL = jnp.where(pos_l, jnp.sqrt(jnp.where(pos_l, g * sL, 1.0)), 0.0)
+        csR = jnp.where(pos_r, jnp.sqrt(jnp.where(pos_r, g * sR, 1.0)), 0.0)
+        a_d, b_d = uL - csL, uR - csR
+        lo_d = jnp.minimum(a_d, b_d)
+        c_d, d_d = uL + csL, uR + csR
+        hi_d = jnp.maximum(c_d, d_d)
+
+        # the pair's inputs (phi = (p, q), a = q u, speeds)
+        pl, pr = jnp.where(shore, sL, HpL), jnp.where(shore, sR, HpR)
+        ql, qr = pl * uL, pr * uR
+        al, ar = ql * uL, qr * uR
+        lo = jnp.where(shore, lo_d, lo_w)
+        hi = jnp.where(shore, hi_d, hi_w)
+        s_l, s_r = jnp.minimum(lo, 0.0), jnp.maximum(hi, 0.0)
+
+        # HLL pair terms (schemes._pair_terms, fluxes.hll)
+        dp = 0.5 * g * (pr - pl) * (pr + pl)
+        spread = s_r - s_l
+        sep = spread > 0
+        inv = 1.0 / jnp.where(sep, spread, 1.0)
+        w0 = s_r * (pr - pl) - (qr - ql)
+        w1 = s_r * (qr - ql) - ((ar + dp) - al)
+        n0, n1 = s_l * w0, s_l * w1
+        F0 = ql + jnp.where(sep, n0 * inv, 0.0)
+        F1 = al + jnp.where(sep, n1 * inv, 0.0)
+        pos, neg = F0 > 0, F0 < 0
+        up = jnp.where(pos, XL, jnp.where(neg, XR, 0.5 * (XL + XR)))
+        x = jnp.where(shore, 1.0, up)
+        M, TL, TR = x * F0, x * F1, x * (F1 - dp)
+        speed = jnp.maximum(-s_l, s_r)
+        pl, pr, s_l, s_r, F0, F1, x, inv, dp = (keep(v) for v in (pl, pr, s_l, s_r, F0, F1, x, inv, dp))
+
+        # pair sums: the cotangents seen by the pair at its left (K + p = a) and right ends
+        rw, lw = right_weighted[k - 1], left_weighted[k - 1]
+        dh_l, dh_r = _pad_at(g_dh, K, m), _pad_at(g_dh, K - k, m)
+        dq_l, dq_r = _pad_at(g_dq, K, m), _pad_at(g_dq, K - k, m)
+        r_l, r_r = _pad_at(g_rate, K, m), _pad_at(g_rate, K - k, m)
+        bar_M = -2.0 * (rw * dh_l - lw * dh_r)
+        bar_TL, bar_TR = -2.0 * rw * dq_l, 2.0 * lw * dq_r
+        bar_speed = 2.0 * (jnp.abs(rw) * r_l + jnp.abs(lw) * r_r)
+        bar_rw.append(-2.0 * (dh_l * M + dq_l * TL) + 2.0 * _abs_slope(rw) * r_l * speed)
+        bar_lw.append(2.0 * (dh_r * M + dq_r * TR) + 2.0 * _abs_slope(lw) * r_r * speed)
+
+        # pair terms
+        bar_x = bar_M * F0 + bar_TL * F1 + bar_TR * (F1 - dp)
+        bar_F0 = x * bar_M
+        bar_F1 = x * (bar_TL + bar_TR)
+        bar_dp = -x * bar_TR
+        bar_up = jnp.where(shore, 0.0, bar_x)
+        bar_XL = jnp.where(pos, bar_up, jnp.where(neg, 0.0, 0.5 * bar_up))
+        bar_XR = jnp.where(pos, 0.0, jnp.where(neg, bar_up, 0.5 * bar_up))
+        bar_sl = -bar_speed * _to_arg(-s_l, s_r, speed)
+        bar_sr = bar_speed * _to_arg(s_r, -s_l, speed)
+
+        # HLL
+        g0, g1 = jnp.where(sep, bar_F0, 0.0), jnp.where(sep, bar_F1, 0.0)
+        bar_ql, bar_al = bar_F0, bar_F1
+        bar_n0, bar_n1 = g0 * inv, g1 * inv
+        bar_spread = jnp.where(sep, -(g0 * n0 + g1 * n1) * inv * inv, 0.0)
+        bar_sr = bar_sr + bar_spread
+        bar_sl = bar_sl - bar_spread + bar_n0 * w0 + bar_n1 * w1
+        bar_w0, bar_w1 = bar_n0 * s_l, bar_n1 * s_l
+        bar_sr = bar_sr + bar_w0 * (pr - pl) + bar_w1 * (qr - ql)
+        bar_pr, bar_pl = bar_w0 * s_r, -bar_w0 * s_r
+        bar_qr, bar_ql = -bar_w0 + bar_w1 * s_r, bar_ql + bar_w0 - bar_w1 * s_r
+        bar_ar, bar_al = -bar_w1, bar_al + bar_w1
+        bar_dp = bar_dp - bar_w1
+        bar_pr = bar_pr + g * pr * bar_dp
+        bar_pl = bar_pl - g * pl * bar_dp
+        bar_pl, bar_pr, bar_ql, bar_qr, bar_al, bar_ar, bar_sl, bar_sr, bar_XL, bar_XR = (
+            keep(v) for v in (bar_pl, bar_pr, bar_ql, bar_qr, bar_al, bar_ar, bar_sl, bar_sr, bar_XL, bar_XR))
+
+        # a = q u, q = p u
+        bar_ql = bar_ql + bar_al * uL
+        bar_qr = bar_qr + bar_ar * uR
+        bar_uL = bar_al * ql + bar_ql * pl
+        bar_uR = bar_ar * qr + bar_qr * pr
+        bar_pl = bar_pl + bar_ql * uL
+        bar_pr = bar_pr + bar_qr * uR
+
+        # speeds s_L = min(lo, 0), s_R = max(hi, 0), then the branch select
+        bar_lo = bar_sl * _to_arg(lo, 0.0, s_l)
+        bar_hi = bar_sr * _to_arg(hi, 0.0, s_r)
+        bar_lo_w, bar_lo_d = jnp.where(shore, 0.0, bar_lo), jnp.where(shore, bar_lo, 0.0)
+        bar_hi_w, bar_hi_d = jnp.where(shore, 0.0, bar_hi), jnp.where(shore, bar_hi, 0.0)
+        bar_HpL, bar_sL = jnp.where(shore, 0.0, bar_pl), jnp.where(shore, bar_pl, 0.0)
+        bar_HpR, bar_sR = jnp.where(shore, 0.0, bar_pr), jnp.where(shore, bar_pr, 0.0)
+
+        # wet speeds: lo = min(u_L - c_L, u_R - c_R), hi = max(u_L + c_L, u_R + c_R)
+        bar_a, bar_b = bar_lo_w * _to_arg(a_w, b_w, lo_w), bar_lo_w * _to_arg(b_w, a_w, lo_w)
+        bar_c_, bar_d = bar_hi_w * _to_arg(c_w, d_w, hi_w), bar_hi_w * _to_arg(d_w, c_w, hi_w)
+        bar_uL = bar_uL + bar_a + bar_c_
+        bar_uR = bar_uR + bar_b + bar_d
+        bar_cL, bar_cR = bar_c_ - bar_a, bar_d - bar_b
+        # dry speeds, with c* = sqrt(g s)
+        bar_a, bar_b = bar_lo_d * _to_arg(a_d, b_d, lo_d), bar_lo_d * _to_arg(b_d, a_d, lo_d)
+        bar_c_, bar_d = bar_hi_d * _to_arg(c_d, d_d, hi_d), bar_hi_d * _to_arg(d_d, c_d, hi_d)
+        bar_uL = bar_uL + bar_a + bar_c_
+        bar_uR = bar_uR + bar_b + bar_d
+        bar_csL, bar_csR = bar_c_ - bar_a, bar_d - bar_b
+        bar_sL = bar_sL + jnp.where(pos_l, 0.5 * g * bar_csL / jnp.where(pos_l, csL, 1.0), 0.0)
+        bar_sR = bar_sR + jnp.where(pos_r, 0.5 * g * bar_csR / jnp.where(pos_r, csR, 1.0), 0.0)
+        bar_raw_l = bar_sL * _to_arg(raw_l, 0.0, sL)
+        bar_raw_r = bar_sR * _to_arg(raw_r, 0.0, sR)
+
+        # X' = h / H' of the calm states (0 where H' = 0)
+        bar_hcL = jnp.where(okL, bar_XL / HpL_safe, 0.0)
+        bar_hcR = jnp.where(okR, bar_XR / HpR_safe, 0.0)
+        bar_HpL = bar_HpL - jnp.where(okL, bar_XL * XL / HpL_safe, 0.0)
+        bar_HpR = bar_HpR - jnp.where(okR, bar_XR * XR / HpR_safe, 0.0)
+
+        # datums: H' = H_calm - z_ref, s = H - z_star
+        bar_z_ref = -(bar_HpL + bar_HpR)
+        bar_z_star = -(bar_raw_l + bar_raw_r)
+        bar_ZL = bar_z_ref * _to_arg(ZL, ZR, z_ref) + bar_z_star * _to_arg(ZL, ZR, z_star)
+        bar_ZR = bar_z_ref * _to_arg(ZR, ZL, z_ref) + bar_z_star * _to_arg(ZR, ZL, z_star)
+
+        # back onto the particles at both ends of the pairs
+        bar_u = _shift_into(_shift_into(bar_u, bar_uL, 0), bar_uR, k)
+        bar_c = _shift_into(_shift_into(bar_c, bar_cL, 0), bar_cR, k)
+        bar_H = _shift_into(_shift_into(bar_H, bar_raw_l, 0), bar_raw_r, k)
+        bar_Hc = _shift_into(_shift_into(bar_Hc, bar_HpL, 0), bar_HpR, k)
+        bar_hc = _shift_into(_shift_into(bar_hc, bar_hcL, 0), bar_hcR, k)
+        bar_Z = _shift_into(_shift_into(bar_Z, bar_ZL, 0), bar_ZR, k)
+
+    # per particle: calm films, H = h + Z, u = q / h, c = sqrt(g h)
+    bar_h = jnp.where(film, 0.0, bar_hc)
+    bar_Z = bar_Z + jnp.where(film, bar_Hc, 0.0)
+    bar_H = bar_H + jnp.where(film, 0.0, bar_Hc)
+    bar_h = bar_h + bar_H
+    bar_Z = bar_Z + bar_H
+    bar_q = jnp.where(wet, bar_u / h_safe, 0.0)
+    bar_h = bar_h - jnp.where(wet, bar_u * u / h_safe, 0.0)
+    bar_h = bar_h + jnp.where(positive, 0.5 * g * bar_c / jnp.where(positive, c, 1.0), 0.0)
+    return bar_h, bar_q, bar_Z, jnp.stack(bar_rw), jnp.stack(bar_lw)
+
+
+wb_tendency.defvjp(_wb_fwd, _wb_bwd)

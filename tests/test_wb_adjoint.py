@@ -1,0 +1,86 @@
+"""The hand-written reverse mode of ``wb`` (first order, HLL) against ``jax.vjp`` of the plain
+scheme: the same cotangents, to round-off, on wet, moving, dry, tied and resting states."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph import wb_adjoint
+from jaxsph.fluxes import hll
+from jaxsph.operators import PairOperator
+from jaxsph.schemes import fields, wb
+
+EPS = np.finfo(np.float64).eps
+
+
+def plain(h, q, Z, rw, lw, g):
+    op = PairOperator(rw, lw, jnp.zeros(0))
+    k = wb(fields(h, q, Z, g), op, g, hll, custom_adjoint=False)
+    return k.dh, k.dq, k.rate
+
+
+def moving_bump():
+    p = jaxsph.setup("bump-subcritical", 60, jitter=0.3, seed=2)
+    return p, jaxsph.State(p.state0.h, jnp.full(60, p.scene.notes["discharge"]))
+
+
+def thacker_later():
+    """Thacker's bowl after some steps: moving water, dry banks, films and the tied centre beds."""
+    p = jaxsph.setup("thacker", 60)
+    return p, p.rollout(150, cfl=0.5).state
+
+
+def ritter_front():
+    """Ritter's front running onto a dry flat bed (every pair's beds tie)."""
+    p = jaxsph.setup("dam-ritter", 60, jitter=0.2, seed=1)
+    return p, p.rollout(20, cfl=0.5).state
+
+
+def emerged_lake():
+    """At rest with dry particles: every mass flux is exactly 0 (the upwind choice ties)."""
+    p = jaxsph.setup("lake-emerged", 60, jitter=0.3, seed=4)
+    return p, p.state0
+
+
+def wide_kernel():
+    """Kernel width 2 dx: more stencil rows."""
+    p = jaxsph.setup("bump-transcritical", 40, ratio=2.0)
+    return p, jaxsph.State(p.state0.h, jnp.full(40, p.scene.notes["discharge"]))
+
+
+CASES = {"moving-bump": moving_bump, "thacker": thacker_later, "ritter-front": ritter_front,
+         "emerged-lake": emerged_lake, "wide-kernel": wide_kernel}
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_hand_written_cotangents_equal_jax_vjp(name):
+    p, state = CASES[name]()
+    model = p.model
+    frozen = model.freeze(p.params)
+    h, q = model.extend(state)
+    args = (h, q, frozen.topography, frozen.operator.right_weighted, frozen.operator.left_weighted)
+    g = model.g
+    out_plain, vjp_plain = jax.vjp(lambda *a: plain(*a, g), *args)
+    out_hand, vjp_hand = jax.vjp(lambda *a: wb_adjoint.wb_tendency(*a, g), *args)
+    for a, b in zip(out_plain, out_hand):  # the forward pass is the scheme's, bit for bit
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    rng = np.random.default_rng(7)
+    cotangents = tuple(jnp.asarray(rng.standard_normal(v.shape)) for v in out_plain)
+    for want, got, label in zip(vjp_plain(cotangents), vjp_hand(cotangents), ("h", "q", "Z", "w_R", "w_L")):
+        want, got = np.asarray(want), np.asarray(got)
+        assert np.all(np.isfinite(got)), label
+        scale = np.max(np.abs(want))
+        assert np.max(np.abs(got - want)) <= 1e3 * EPS * scale, (label, np.max(np.abs(got - want)), scale)
+
+
+def test_the_scheme_uses_it_where_it_applies():
+    """wb at first order with HLL goes through the custom rule (and its values are the same)."""
+    p = jaxsph.setup("dam-stoker", 30)
+    jaxpr = jax.make_jaxpr(lambda s: p.tendency(s).dh)(p.state0)
+    assert "custom_vjp_call" in str(jaxpr)
+    second = jaxsph.setup("dam-stoker", 30, order=2)
+    assert "custom_vjp_call" not in str(jax.make_jaxpr(lambda s: second.tendency(s).dh)(second.state0))
+    rusanov = jaxsph.setup("dam-stoker", 30, flux="rusanov")
+    assert "custom_vjp_call" not in str(jax.make_jaxpr(lambda s: rusanov.tendency(s).dh)(rusanov.state0))
