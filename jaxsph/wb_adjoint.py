@@ -8,8 +8,8 @@ that code, so values are bit for bit those of the scheme) with a ``jax.custom_vj
 backward pass keeps only the step's inputs ``(h, q, Z, weights)``, recomputes the pair
 quantities and applies the chain rule below row by row. On the 2-core development machine
 (``benchmarks/gradients.py``, bump-subcritical, 2 000 Euler steps, plain scan) this took a
-gradient from 31x to 11x a forward run at N = 10 000, and its peak memory from 18.5 GB to
-1.0 GB; at N = 1 000 from 14x to 11x.
+gradient from 31x to 8.7x a forward run at N = 10 000, and its peak memory from 18.5 GB to
+1.0 GB; at N = 1 000 from 14x to 8.5x.
 
 Notation as in :mod:`jaxsph.schemes`; per row ``k`` the pairs ``(a, a + k)`` have a left (L) and
 a right (R) particle, ``bar`` marks a cotangent. With the pair terms ``M = x F0``,
@@ -153,29 +153,28 @@ def _wb_bwd(g, saved, cotangents):
         hi_d = jnp.maximum(c_d, d_d)
 
         # the pair's inputs (phi = (p, q), a = q u, speeds)
-        pl, pr = jnp.where(shore, sL, HpL), jnp.where(shore, sR, HpR)
+        pl, pr = keep(jnp.where(shore, sL, HpL)), keep(jnp.where(shore, sR, HpR))
         ql, qr = pl * uL, pr * uR
         al, ar = ql * uL, qr * uR
         lo = jnp.where(shore, lo_d, lo_w)
         hi = jnp.where(shore, hi_d, hi_w)
-        s_l, s_r = jnp.minimum(lo, 0.0), jnp.maximum(hi, 0.0)
+        s_l, s_r = keep(jnp.minimum(lo, 0.0)), keep(jnp.maximum(hi, 0.0))
 
         # HLL pair terms (schemes._pair_terms, fluxes.hll)
-        dp = 0.5 * g * (pr - pl) * (pr + pl)
+        dp = keep(0.5 * g * (pr - pl) * (pr + pl))
         spread = s_r - s_l
         sep = spread > 0
         inv = 1.0 / jnp.where(sep, spread, 1.0)
         w0 = s_r * (pr - pl) - (qr - ql)
         w1 = s_r * (qr - ql) - ((ar + dp) - al)
         n0, n1 = s_l * w0, s_l * w1
-        F0 = ql + jnp.where(sep, n0 * inv, 0.0)
-        F1 = al + jnp.where(sep, n1 * inv, 0.0)
+        F0 = keep(ql + jnp.where(sep, n0 * inv, 0.0))
+        F1 = keep(al + jnp.where(sep, n1 * inv, 0.0))
         pos, neg = F0 > 0, F0 < 0
         up = jnp.where(pos, XL, jnp.where(neg, XR, 0.5 * (XL + XR)))
-        x = jnp.where(shore, 1.0, up)
+        x = keep(jnp.where(shore, 1.0, up))
         M, TL, TR = x * F0, x * F1, x * (F1 - dp)
         speed = jnp.maximum(-s_l, s_r)
-        pl, pr, s_l, s_r, F0, F1, x, inv, dp = (keep(v) for v in (pl, pr, s_l, s_r, F0, F1, x, inv, dp))
 
         # pair sums: the cotangents seen by the pair at its left (K + p = a) and right ends
         rw, lw = right_weighted[k - 1], left_weighted[k - 1]
@@ -226,8 +225,8 @@ def _wb_bwd(g, saved, cotangents):
         bar_pr = bar_pr + bar_qr * uR
 
         # speeds s_L = min(lo, 0), s_R = max(hi, 0), then the branch select
-        bar_lo = bar_sl * _to_arg(lo, 0.0, s_l)
-        bar_hi = bar_sr * _to_arg(hi, 0.0, s_r)
+        bar_lo = keep(bar_sl * _to_arg(lo, 0.0, s_l))
+        bar_hi = keep(bar_sr * _to_arg(hi, 0.0, s_r))
         bar_lo_w, bar_lo_d = jnp.where(shore, 0.0, bar_lo), jnp.where(shore, bar_lo, 0.0)
         bar_hi_w, bar_hi_d = jnp.where(shore, 0.0, bar_hi), jnp.where(shore, bar_hi, 0.0)
         bar_HpL, bar_sL = jnp.where(shore, 0.0, bar_pl), jnp.where(shore, bar_pl, 0.0)
