@@ -404,6 +404,10 @@ def get_scene(name) -> Scene:
         return name
     if isinstance(name, str) and (".py:" in name or name.endswith(".py")):
         return load_scene_file(name)
+    if not isinstance(name, str):
+        hint = " (a Problem is run with jaxsph.run(problem))" if type(name).__name__ == "Problem" else ""
+        raise JaxsphError(f"a scene is a name, a Scene or 'path/to/file.py:NAME', not a "
+                          f"{type(name).__name__}{hint}; choose one of: {', '.join(SCENES)}")
     try:
         return SCENES[name]
     except (KeyError, TypeError):

@@ -6,7 +6,7 @@ transposed step as several hundred small kernels, so that a gradient cost 10-14 
 :func:`wb_tendency` is the same function as :func:`jaxsph.schemes.wb` (its forward pass *is*
 that code, so values are bit for bit those of the scheme) with a ``jax.custom_vjp`` whose
 backward pass keeps only the step's inputs ``(h, q, Z, weights)``, recomputes the pair
-quantities and applies the chain rule below row by row. On the 2-core development machine
+quantities and applies the chain rule below on all stencil rows at once. On the 2-core development machine
 (``benchmarks/gradients.py``, bump-subcritical, 2 000 Euler steps, plain scan) this took a
 gradient from 31x to 8.7x a forward run at N = 10 000, and its peak memory from 18.5 GB to
 1.0 GB; at N = 1 000 from 14x to 8.5x.
@@ -120,154 +120,170 @@ def _wb_bwd(g, saved, cotangents):
     def keep(v):
         return v / one
 
-    zero = jnp.zeros_like(h)
-    bar_u, bar_c, bar_H, bar_hc, bar_Hc, bar_Z = zero, zero, zero, zero, zero, zero
-    bar_rw, bar_lw = [], []
-    for k in range(1, K + 1):
-        L, R = slice(0, m), slice(k, k + m)
-        hL, hR, ZL, ZR, HL, HR = h[L], h[R], Z[L], Z[R], H[L], H[R]
-        uL, uR, cL, cR = u[L], u[R], c[L], c[R]
-        shore = jnp.minimum(hL, hR) <= FILM_DEPTH
-        z_ref, z_star = jnp.minimum(ZL, ZR), jnp.maximum(ZL, ZR)
+    # every stencil row at once: left particles a (the same for each row, shape (1, m)) and
+    # right particles a + k (row k - 1 of a (K, m) array)
+    rows = range(1, K + 1)
 
-        # wet branch: the flat system in the pair's frame (calm films)
-        HpL, HpR = H_calm[L] - z_ref, H_calm[R] - z_ref
-        okL, okR = HpL > 0, HpR > 0
-        HpL_safe, HpR_safe = jnp.where(okL, HpL, 1.0), jnp.where(okR, HpR, 1.0)
-        XL = jnp.where(okL, h_calm[L] / HpL_safe, 0.0)
-        XR = jnp.where(okR, h_calm[R] / HpR_safe, 0.0)
-        a_w, b_w = uL - cL, uR - cR
-        lo_w = jnp.minimum(a_w, b_w)
-        c_w, d_w = uL + cL, uR + cR
-        hi_w = jnp.maximum(c_w, d_w)
+    def left(v):
+        return v[None, :m]
 
-        # dry branch: hydrostatic reconstruction at z_star
-        raw_l, raw_r = HL - z_star, HR - z_star
-        sL, sR = jnp.maximum(raw_l, 0.0), jnp.maximum(raw_r, 0.0)
-        pos_l, pos_r = g * sL > 0, g * sR > 0
-        csL = jnp.where(pos_l, jnp.sqrt(jnp.where(pos_l, g * sL, 1.0)), 0.0)
-        csR = jnp.where(pos_r, jnp.sqrt(jnp.where(pos_r, g * sR, 1.0)), 0.0)
-        a_d, b_d = uL - csL, uR - csR
-        lo_d = jnp.minimum(a_d, b_d)
-        c_d, d_d = uL + csL, uR + csR
-        hi_d = jnp.maximum(c_d, d_d)
+    def right(v):
+        return jnp.stack([v[k : k + m] for k in rows])
 
-        # the pair's inputs (phi = (p, q), a = q u, speeds)
-        pl, pr = keep(jnp.where(shore, sL, HpL)), keep(jnp.where(shore, sR, HpR))
-        ql, qr = pl * uL, pr * uR
-        al, ar = ql * uL, qr * uR
-        lo = jnp.where(shore, lo_d, lo_w)
-        hi = jnp.where(shore, hi_d, hi_w)
-        s_l, s_r = keep(jnp.minimum(lo, 0.0)), keep(jnp.maximum(hi, 0.0))
+    def as_right(cotangent):
+        """The cotangent of an interior sum at each pair's right particle, per row."""
+        return jnp.stack([_pad_at(cotangent, K - k, m) for k in rows])
 
-        # HLL pair terms (schemes._pair_terms, fluxes.hll)
-        dp = keep(0.5 * g * (pr - pl) * (pr + pl))
-        spread = s_r - s_l
-        sep = spread > 0
-        inv = 1.0 / jnp.where(sep, spread, 1.0)
-        w0 = s_r * (pr - pl) - (qr - ql)
-        w1 = s_r * (qr - ql) - ((ar + dp) - al)
-        n0, n1 = s_l * w0, s_l * w1
-        F0 = keep(ql + jnp.where(sep, n0 * inv, 0.0))
-        F1 = keep(al + jnp.where(sep, n1 * inv, 0.0))
-        pos, neg = F0 > 0, F0 < 0
-        up = jnp.where(pos, XL, jnp.where(neg, XR, 0.5 * (XL + XR)))
-        x = keep(jnp.where(shore, 1.0, up))
-        M, TL, TR = x * F0, x * F1, x * (F1 - dp)
-        speed = jnp.maximum(-s_l, s_r)
+    def onto_particles(at_left, at_right):
+        """Per-pair cotangents of the left and right particles summed onto the particles."""
+        total = _pad_at(jnp.sum(jnp.broadcast_to(at_left, (K, m)), axis=0), 0, h.shape[0])
+        for k in rows:
+            total = _shift_into(total, jnp.broadcast_to(at_right, (K, m))[k - 1], k)
+        return total
 
-        # pair sums: the cotangents seen by the pair at its left (K + p = a) and right ends
-        rw, lw = right_weighted[k - 1], left_weighted[k - 1]
-        dh_l, dh_r = _pad_at(g_dh, K, m), _pad_at(g_dh, K - k, m)
-        dq_l, dq_r = _pad_at(g_dq, K, m), _pad_at(g_dq, K - k, m)
-        r_l, r_r = _pad_at(g_rate, K, m), _pad_at(g_rate, K - k, m)
-        bar_M = -2.0 * (rw * dh_l - lw * dh_r)
-        bar_TL, bar_TR = -2.0 * rw * dq_l, 2.0 * lw * dq_r
-        bar_speed = 2.0 * (jnp.abs(rw) * r_l + jnp.abs(lw) * r_r)
-        bar_rw.append(-2.0 * (dh_l * M + dq_l * TL) + 2.0 * _abs_slope(rw) * r_l * speed)
-        bar_lw.append(2.0 * (dh_r * M + dq_r * TR) + 2.0 * _abs_slope(lw) * r_r * speed)
+    hL, hR, ZL, ZR, HL, HR = left(h), right(h), left(Z), right(Z), left(H), right(H)
+    uL, uR, cL, cR = left(u), right(u), left(c), right(c)
+    shore = jnp.minimum(hL, hR) <= FILM_DEPTH
+    z_ref, z_star = jnp.minimum(ZL, ZR), jnp.maximum(ZL, ZR)
 
-        # pair terms
-        bar_x = bar_M * F0 + bar_TL * F1 + bar_TR * (F1 - dp)
-        bar_F0 = x * bar_M
-        bar_F1 = x * (bar_TL + bar_TR)
-        bar_dp = -x * bar_TR
-        bar_up = jnp.where(shore, 0.0, bar_x)
-        bar_XL = jnp.where(pos, bar_up, jnp.where(neg, 0.0, 0.5 * bar_up))
-        bar_XR = jnp.where(pos, 0.0, jnp.where(neg, bar_up, 0.5 * bar_up))
-        bar_sl = -bar_speed * _to_arg(-s_l, s_r, speed)
-        bar_sr = bar_speed * _to_arg(s_r, -s_l, speed)
+    # wet branch: the flat system in the pair's frame (calm films)
+    HpL, HpR = left(H_calm) - z_ref, right(H_calm) - z_ref
+    okL, okR = HpL > 0, HpR > 0
+    HpL_safe, HpR_safe = jnp.where(okL, HpL, 1.0), jnp.where(okR, HpR, 1.0)
+    XL = jnp.where(okL, left(h_calm) / HpL_safe, 0.0)
+    XR = jnp.where(okR, right(h_calm) / HpR_safe, 0.0)
+    a_w, b_w = uL - cL, uR - cR
+    lo_w = jnp.minimum(a_w, b_w)
+    c_w, d_w = uL + cL, uR + cR
+    hi_w = jnp.maximum(c_w, d_w)
 
-        # HLL
-        g0, g1 = jnp.where(sep, bar_F0, 0.0), jnp.where(sep, bar_F1, 0.0)
-        bar_ql, bar_al = bar_F0, bar_F1
-        bar_n0, bar_n1 = g0 * inv, g1 * inv
-        bar_spread = jnp.where(sep, -(g0 * n0 + g1 * n1) * inv * inv, 0.0)
-        bar_sr = bar_sr + bar_spread
-        bar_sl = bar_sl - bar_spread + bar_n0 * w0 + bar_n1 * w1
-        bar_w0, bar_w1 = bar_n0 * s_l, bar_n1 * s_l
-        bar_sr = bar_sr + bar_w0 * (pr - pl) + bar_w1 * (qr - ql)
-        bar_pr, bar_pl = bar_w0 * s_r, -bar_w0 * s_r
-        bar_qr, bar_ql = -bar_w0 + bar_w1 * s_r, bar_ql + bar_w0 - bar_w1 * s_r
-        bar_ar, bar_al = -bar_w1, bar_al + bar_w1
-        bar_dp = bar_dp - bar_w1
-        bar_pr = bar_pr + g * pr * bar_dp
-        bar_pl = bar_pl - g * pl * bar_dp
-        bar_pl, bar_pr, bar_ql, bar_qr, bar_al, bar_ar, bar_sl, bar_sr, bar_XL, bar_XR = (
-            keep(v) for v in (bar_pl, bar_pr, bar_ql, bar_qr, bar_al, bar_ar, bar_sl, bar_sr, bar_XL, bar_XR))
+    # dry branch: hydrostatic reconstruction at z_star
+    raw_l, raw_r = HL - z_star, HR - z_star
+    sL, sR = jnp.maximum(raw_l, 0.0), jnp.maximum(raw_r, 0.0)
+    pos_l, pos_r = g * sL > 0, g * sR > 0
+    csL = jnp.where(pos_l, jnp.sqrt(jnp.where(pos_l, g * sL, 1.0)), 0.0)
+    csR = jnp.where(pos_r, jnp.sqrt(jnp.where(pos_r, g * sR, 1.0)), 0.0)
+    a_d, b_d = uL - csL, uR - csR
+    lo_d = jnp.minimum(a_d, b_d)
+    c_d, d_d = uL + csL, uR + csR
+    hi_d = jnp.maximum(c_d, d_d)
 
-        # a = q u, q = p u
-        bar_ql = bar_ql + bar_al * uL
-        bar_qr = bar_qr + bar_ar * uR
-        bar_uL = bar_al * ql + bar_ql * pl
-        bar_uR = bar_ar * qr + bar_qr * pr
-        bar_pl = bar_pl + bar_ql * uL
-        bar_pr = bar_pr + bar_qr * uR
+    # the pair's inputs (phi = (p, q), a = q u, speeds)
+    pl, pr = keep(jnp.where(shore, sL, HpL)), keep(jnp.where(shore, sR, HpR))
+    ql, qr = pl * uL, pr * uR
+    al, ar = ql * uL, qr * uR
+    lo = jnp.where(shore, lo_d, lo_w)
+    hi = jnp.where(shore, hi_d, hi_w)
+    s_l, s_r = keep(jnp.minimum(lo, 0.0)), keep(jnp.maximum(hi, 0.0))
 
-        # speeds s_L = min(lo, 0), s_R = max(hi, 0), then the branch select
-        bar_lo = keep(bar_sl * _to_arg(lo, 0.0, s_l))
-        bar_hi = keep(bar_sr * _to_arg(hi, 0.0, s_r))
-        bar_lo_w, bar_lo_d = jnp.where(shore, 0.0, bar_lo), jnp.where(shore, bar_lo, 0.0)
-        bar_hi_w, bar_hi_d = jnp.where(shore, 0.0, bar_hi), jnp.where(shore, bar_hi, 0.0)
-        bar_HpL, bar_sL = jnp.where(shore, 0.0, bar_pl), jnp.where(shore, bar_pl, 0.0)
-        bar_HpR, bar_sR = jnp.where(shore, 0.0, bar_pr), jnp.where(shore, bar_pr, 0.0)
+    # HLL pair terms (schemes._pair_terms, fluxes.hll)
+    dp = keep(0.5 * g * (pr - pl) * (pr + pl))
+    spread = s_r - s_l
+    sep = spread > 0
+    inv = 1.0 / jnp.where(sep, spread, 1.0)
+    w0 = s_r * (pr - pl) - (qr - ql)
+    w1 = s_r * (qr - ql) - ((ar + dp) - al)
+    n0, n1 = s_l * w0, s_l * w1
+    F0 = keep(ql + jnp.where(sep, n0 * inv, 0.0))
+    F1 = keep(al + jnp.where(sep, n1 * inv, 0.0))
+    pos, neg = F0 > 0, F0 < 0
+    up = jnp.where(pos, XL, jnp.where(neg, XR, 0.5 * (XL + XR)))
+    x = keep(jnp.where(shore, 1.0, up))
+    M, TL, TR = x * F0, x * F1, x * (F1 - dp)
+    speed = jnp.maximum(-s_l, s_r)
 
-        # wet speeds: lo = min(u_L - c_L, u_R - c_R), hi = max(u_L + c_L, u_R + c_R)
-        bar_a, bar_b = bar_lo_w * _to_arg(a_w, b_w, lo_w), bar_lo_w * _to_arg(b_w, a_w, lo_w)
-        bar_c_, bar_d = bar_hi_w * _to_arg(c_w, d_w, hi_w), bar_hi_w * _to_arg(d_w, c_w, hi_w)
-        bar_uL = bar_uL + bar_a + bar_c_
-        bar_uR = bar_uR + bar_b + bar_d
-        bar_cL, bar_cR = bar_c_ - bar_a, bar_d - bar_b
-        # dry speeds, with c* = sqrt(g s)
-        bar_a, bar_b = bar_lo_d * _to_arg(a_d, b_d, lo_d), bar_lo_d * _to_arg(b_d, a_d, lo_d)
-        bar_c_, bar_d = bar_hi_d * _to_arg(c_d, d_d, hi_d), bar_hi_d * _to_arg(d_d, c_d, hi_d)
-        bar_uL = bar_uL + bar_a + bar_c_
-        bar_uR = bar_uR + bar_b + bar_d
-        bar_csL, bar_csR = bar_c_ - bar_a, bar_d - bar_b
-        bar_sL = bar_sL + jnp.where(pos_l, 0.5 * g * bar_csL / jnp.where(pos_l, csL, 1.0), 0.0)
-        bar_sR = bar_sR + jnp.where(pos_r, 0.5 * g * bar_csR / jnp.where(pos_r, csR, 1.0), 0.0)
-        bar_raw_l = bar_sL * _to_arg(raw_l, 0.0, sL)
-        bar_raw_r = bar_sR * _to_arg(raw_r, 0.0, sR)
+    # pair sums: the cotangents seen by the pair at its left (K + p = a) and right ends
+    rw, lw = right_weighted, left_weighted
+    dh_l, dh_r = _pad_at(g_dh, K, m)[None], as_right(g_dh)
+    dq_l, dq_r = _pad_at(g_dq, K, m)[None], as_right(g_dq)
+    r_l, r_r = _pad_at(g_rate, K, m)[None], as_right(g_rate)
+    bar_M = -2.0 * (rw * dh_l - lw * dh_r)
+    bar_TL, bar_TR = -2.0 * rw * dq_l, 2.0 * lw * dq_r
+    bar_speed = 2.0 * (jnp.abs(rw) * r_l + jnp.abs(lw) * r_r)
+    bar_rw = (-2.0 * (dh_l * M + dq_l * TL) + 2.0 * _abs_slope(rw) * r_l * speed)
+    bar_lw = (2.0 * (dh_r * M + dq_r * TR) + 2.0 * _abs_slope(lw) * r_r * speed)
 
-        # X' = h / H' of the calm states (0 where H' = 0)
-        bar_hcL = jnp.where(okL, bar_XL / HpL_safe, 0.0)
-        bar_hcR = jnp.where(okR, bar_XR / HpR_safe, 0.0)
-        bar_HpL = bar_HpL - jnp.where(okL, bar_XL * XL / HpL_safe, 0.0)
-        bar_HpR = bar_HpR - jnp.where(okR, bar_XR * XR / HpR_safe, 0.0)
+    # pair terms
+    bar_x = bar_M * F0 + bar_TL * F1 + bar_TR * (F1 - dp)
+    bar_F0 = x * bar_M
+    bar_F1 = x * (bar_TL + bar_TR)
+    bar_dp = -x * bar_TR
+    bar_up = jnp.where(shore, 0.0, bar_x)
+    bar_XL = jnp.where(pos, bar_up, jnp.where(neg, 0.0, 0.5 * bar_up))
+    bar_XR = jnp.where(pos, 0.0, jnp.where(neg, bar_up, 0.5 * bar_up))
+    bar_sl = -bar_speed * _to_arg(-s_l, s_r, speed)
+    bar_sr = bar_speed * _to_arg(s_r, -s_l, speed)
 
-        # datums: H' = H_calm - z_ref, s = H - z_star
-        bar_z_ref = -(bar_HpL + bar_HpR)
-        bar_z_star = -(bar_raw_l + bar_raw_r)
-        bar_ZL = bar_z_ref * _to_arg(ZL, ZR, z_ref) + bar_z_star * _to_arg(ZL, ZR, z_star)
-        bar_ZR = bar_z_ref * _to_arg(ZR, ZL, z_ref) + bar_z_star * _to_arg(ZR, ZL, z_star)
+    # HLL
+    g0, g1 = jnp.where(sep, bar_F0, 0.0), jnp.where(sep, bar_F1, 0.0)
+    bar_ql, bar_al = bar_F0, bar_F1
+    bar_n0, bar_n1 = g0 * inv, g1 * inv
+    bar_spread = jnp.where(sep, -(g0 * n0 + g1 * n1) * inv * inv, 0.0)
+    bar_sr = bar_sr + bar_spread
+    bar_sl = bar_sl - bar_spread + bar_n0 * w0 + bar_n1 * w1
+    bar_w0, bar_w1 = bar_n0 * s_l, bar_n1 * s_l
+    bar_sr = bar_sr + bar_w0 * (pr - pl) + bar_w1 * (qr - ql)
+    bar_pr, bar_pl = bar_w0 * s_r, -bar_w0 * s_r
+    bar_qr, bar_ql = -bar_w0 + bar_w1 * s_r, bar_ql + bar_w0 - bar_w1 * s_r
+    bar_ar, bar_al = -bar_w1, bar_al + bar_w1
+    bar_dp = bar_dp - bar_w1
+    bar_pr = bar_pr + g * pr * bar_dp
+    bar_pl = bar_pl - g * pl * bar_dp
+    bar_pl, bar_pr, bar_ql, bar_qr, bar_al, bar_ar, bar_sl, bar_sr, bar_XL, bar_XR = (
+        keep(v) for v in (bar_pl, bar_pr, bar_ql, bar_qr, bar_al, bar_ar, bar_sl, bar_sr, bar_XL, bar_XR))
 
-        # back onto the particles at both ends of the pairs
-        bar_u = _shift_into(_shift_into(bar_u, bar_uL, 0), bar_uR, k)
-        bar_c = _shift_into(_shift_into(bar_c, bar_cL, 0), bar_cR, k)
-        bar_H = _shift_into(_shift_into(bar_H, bar_raw_l, 0), bar_raw_r, k)
-        bar_Hc = _shift_into(_shift_into(bar_Hc, bar_HpL, 0), bar_HpR, k)
-        bar_hc = _shift_into(_shift_into(bar_hc, bar_hcL, 0), bar_hcR, k)
-        bar_Z = _shift_into(_shift_into(bar_Z, bar_ZL, 0), bar_ZR, k)
+    # a = q u, q = p u
+    bar_ql = bar_ql + bar_al * uL
+    bar_qr = bar_qr + bar_ar * uR
+    bar_uL = bar_al * ql + bar_ql * pl
+    bar_uR = bar_ar * qr + bar_qr * pr
+    bar_pl = bar_pl + bar_ql * uL
+    bar_pr = bar_pr + bar_qr * uR
+
+    # speeds s_L = min(lo, 0), s_R = max(hi, 0), then the branch select
+    bar_lo = keep(bar_sl * _to_arg(lo, 0.0, s_l))
+    bar_hi = keep(bar_sr * _to_arg(hi, 0.0, s_r))
+    bar_lo_w, bar_lo_d = jnp.where(shore, 0.0, bar_lo), jnp.where(shore, bar_lo, 0.0)
+    bar_hi_w, bar_hi_d = jnp.where(shore, 0.0, bar_hi), jnp.where(shore, bar_hi, 0.0)
+    bar_HpL, bar_sL = jnp.where(shore, 0.0, bar_pl), jnp.where(shore, bar_pl, 0.0)
+    bar_HpR, bar_sR = jnp.where(shore, 0.0, bar_pr), jnp.where(shore, bar_pr, 0.0)
+
+    # wet speeds: lo = min(u_L - c_L, u_R - c_R), hi = max(u_L + c_L, u_R + c_R)
+    bar_a, bar_b = bar_lo_w * _to_arg(a_w, b_w, lo_w), bar_lo_w * _to_arg(b_w, a_w, lo_w)
+    bar_c_, bar_d = bar_hi_w * _to_arg(c_w, d_w, hi_w), bar_hi_w * _to_arg(d_w, c_w, hi_w)
+    bar_uL = bar_uL + bar_a + bar_c_
+    bar_uR = bar_uR + bar_b + bar_d
+    bar_cL, bar_cR = bar_c_ - bar_a, bar_d - bar_b
+    # dry speeds, with c* = sqrt(g s)
+    bar_a, bar_b = bar_lo_d * _to_arg(a_d, b_d, lo_d), bar_lo_d * _to_arg(b_d, a_d, lo_d)
+    bar_c_, bar_d = bar_hi_d * _to_arg(c_d, d_d, hi_d), bar_hi_d * _to_arg(d_d, c_d, hi_d)
+    bar_uL = bar_uL + bar_a + bar_c_
+    bar_uR = bar_uR + bar_b + bar_d
+    bar_csL, bar_csR = bar_c_ - bar_a, bar_d - bar_b
+    bar_sL = bar_sL + jnp.where(pos_l, 0.5 * g * bar_csL / jnp.where(pos_l, csL, 1.0), 0.0)
+    bar_sR = bar_sR + jnp.where(pos_r, 0.5 * g * bar_csR / jnp.where(pos_r, csR, 1.0), 0.0)
+    bar_raw_l = bar_sL * _to_arg(raw_l, 0.0, sL)
+    bar_raw_r = bar_sR * _to_arg(raw_r, 0.0, sR)
+
+    # X' = h / H' of the calm states (0 where H' = 0)
+    bar_hcL = jnp.where(okL, bar_XL / HpL_safe, 0.0)
+    bar_hcR = jnp.where(okR, bar_XR / HpR_safe, 0.0)
+    bar_HpL = bar_HpL - jnp.where(okL, bar_XL * XL / HpL_safe, 0.0)
+    bar_HpR = bar_HpR - jnp.where(okR, bar_XR * XR / HpR_safe, 0.0)
+
+    # datums: H' = H_calm - z_ref, s = H - z_star
+    bar_z_ref = -(bar_HpL + bar_HpR)
+    bar_z_star = -(bar_raw_l + bar_raw_r)
+    bar_ZL = bar_z_ref * _to_arg(ZL, ZR, z_ref) + bar_z_star * _to_arg(ZL, ZR, z_star)
+    bar_ZR = bar_z_ref * _to_arg(ZR, ZL, z_ref) + bar_z_star * _to_arg(ZR, ZL, z_star)
+
+    # back onto the particles at both ends of the pairs
+    bar_u = onto_particles(bar_uL, bar_uR)
+    bar_c = onto_particles(bar_cL, bar_cR)
+    bar_H = onto_particles(bar_raw_l, bar_raw_r)
+    bar_Hc = onto_particles(bar_HpL, bar_HpR)
+    bar_hc = onto_particles(bar_hcL, bar_hcR)
+    bar_Z = onto_particles(bar_ZL, bar_ZR)
 
     # per particle: calm films, H = h + Z, u = q / h, c = sqrt(g h)
     bar_h = jnp.where(film, 0.0, bar_hc)
@@ -278,7 +294,7 @@ def _wb_bwd(g, saved, cotangents):
     bar_q = jnp.where(wet, bar_u / h_safe, 0.0)
     bar_h = bar_h - jnp.where(wet, bar_u * u / h_safe, 0.0)
     bar_h = bar_h + jnp.where(positive, 0.5 * g * bar_c / jnp.where(positive, c, 1.0), 0.0)
-    return bar_h, bar_q, bar_Z, jnp.stack(bar_rw), jnp.stack(bar_lw)
+    return bar_h, bar_q, bar_Z, bar_rw, bar_lw
 
 
 wb_tendency.defvjp(_wb_fwd, _wb_bwd)

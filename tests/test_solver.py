@@ -73,8 +73,16 @@ def test_float32_runs():
     assert 1e3 * EPS * h_max < difference <= 1e3 * float(np.finfo(np.float32).eps) * h_max
 
 
+def test_a_problem_passed_as_a_scene_gets_a_short_message():
+    problem = jaxsph.setup("dam-stoker", 40)
+    with pytest.raises(jaxsph.JaxsphError, match="not a Problem") as refused:
+        jaxsph.simulate(problem)
+    assert "jaxsph.run(problem)" in str(refused.value) and len(str(refused.value)) < 400
+
+
 @pytest.mark.parametrize("kwargs, message", [
     (dict(scene="nowhere"), "unknown scene"),
+    (dict(scene=3), "not a int"),
     (dict(scheme="magic"), "unknown scheme"),
     (dict(kernel="gauss"), "unknown kernel"),
     (dict(integrator="rk4"), "unknown integrator"),
