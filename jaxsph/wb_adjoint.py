@@ -8,8 +8,8 @@ that code, so values are bit for bit those of the scheme) with a ``jax.custom_vj
 backward pass keeps only the step's inputs ``(h, q, Z, weights)``, recomputes the pair
 quantities and applies the chain rule below on all stencil rows at once. On the 2-core development machine
 (``benchmarks/gradients.py``, bump-subcritical, 2 000 Euler steps, plain scan) this took a
-gradient from 31x to 8.7x a forward run at N = 10 000, and its peak memory from 18.5 GB to
-1.0 GB; at N = 1 000 from 14x to 8.5x.
+gradient from 31x to 10x a forward run at N = 10 000, and its peak memory from 18.5 GB to
+1.0 GB; at N = 1 000 from 14x to 7.8x.
 
 Notation as in :mod:`jaxsph.schemes`; per row ``k`` the pairs ``(a, a + k)`` have a left (L) and
 a right (R) particle, ``bar`` marks a cotangent. With the pair terms ``M = x F0``,
