@@ -153,6 +153,18 @@ class Problem:
         f = self.model.fields(state, frozen)
         return np.asarray(share(f, frozen.operator, self.model.g), dtype=np.float64)
 
+    def _checked_step_options(self, options: dict) -> dict:
+        """``cfl``, ``dt`` and ``max_dt`` of a rollout checked on the host; ``max_dt`` defaults
+        to the scene's."""
+        options = dict(options)
+        if "cfl" in options:
+            check_cfl(options["cfl"])
+        if options.get("dt") is not None and is_concrete(options["dt"]):
+            check_dt(options["dt"])
+        options.setdefault("max_dt", self.scene.max_dt)
+        check_max_dt(options["max_dt"])
+        return options
+
     def rollout(self, n_steps: int, state: State | None = None, params: Params | None = None,
                 check: bool = True, **options) -> Rollout:
         """Differentiable ``lax.scan`` rollout (see :func:`jaxsph.solver.rollout`).
@@ -169,12 +181,7 @@ class Problem:
             check_state(state)
             check_params(params, self.model.n, self.model.scheme.datum_free)
             self.model.check_width(params.kernel_width)
-        if "cfl" in options:
-            check_cfl(options["cfl"])
-        if options.get("dt") is not None and is_concrete(options["dt"]):
-            check_dt(options["dt"])
-        options.setdefault("max_dt", self.scene.max_dt)
-        check_max_dt(options["max_dt"])
+        options = self._checked_step_options(options)
         out = rollout(self.model, state, params, n_steps, **options)
         if check and is_concrete(out.status.flags):
             out.status.raise_if_failed("the rollout")
@@ -201,12 +208,7 @@ class Problem:
                     self.model.check_width(member_params.kernel_width)
                 except JaxsphError as error:
                     raise JaxsphError(f"ensemble member {i}: {error}") from None
-        if "cfl" in options:
-            check_cfl(options["cfl"])
-        if options.get("dt") is not None and is_concrete(options["dt"]):
-            check_dt(options["dt"])
-        options.setdefault("max_dt", self.scene.max_dt)
-        check_max_dt(options["max_dt"])
+        options = self._checked_step_options(options)
         out = ensemble_rollout(self.model, states, params, n_steps, **options)
         if check and is_concrete(out.status.flags):
             for i in range(members):
