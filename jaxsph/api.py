@@ -197,7 +197,12 @@ class Problem:
         status is fatal raises, naming the member."""
         states = self.state0 if states is None else states
         params = self.params if params is None else params
+        unknown = sorted(set(options) - ENSEMBLE_OPTIONS)
+        if unknown:
+            raise JaxsphError(f"ensembles take the options {', '.join(sorted(ENSEMBLE_OPTIONS))}, "
+                              f"not {', '.join(unknown)}")
         members, state_axis, param_axis = _ensemble_members(self.model, states, params)
+        states = State(*(jnp.asarray(v, self.model.dtype) for v in states))
         if all(is_concrete(v) for v in jax.tree_util.tree_leaves((states, params))):
             for i in range(members):
                 member_state = states if state_axis is None else _member(states, i)
@@ -214,6 +219,10 @@ class Problem:
             for i in range(members):
                 _member(out.status, i).raise_if_failed(f"ensemble member {i}")
         return out
+
+
+#: the keyword options of :meth:`Problem.ensemble` (those of :func:`jaxsph.ensembles.ensemble_rollout`)
+ENSEMBLE_OPTIONS = frozenset({"integrator", "dt", "cfl", "save_every", "max_dt", "devices"})
 
 
 def _member(tree, i: int):

@@ -6,7 +6,8 @@ number of steps:
 
 * with ``dt`` given, every member takes that fixed step;
 * with ``dt=None``, every step is one shared CFL step, the smallest of the members' own
-  ``CFL / max_i rate_i`` (a ``lax.pmin`` over the member axis), so that all members stay at the
+  ``CFL / max_i rate_i`` (the minimum of an ``all_gather`` over the member axis, so that
+  gradients flow through it as through a single run's CFL step), so that all members stay at the
   same time and the ensemble's frames line up.
 
 Where JAX sees more than one device (on a CPU host: ``--xla_force_host_platform_device_count=D``
@@ -72,6 +73,9 @@ def host_devices(count: int) -> None:
 
 def _members(model: Model, states: State, params: Params) -> tuple[int, int | None, int | None]:
     """Number of members and whether states / parameters carry the member axis."""
+    if not (isinstance(states, tuple) and len(states) == 2):
+        raise JaxsphError("ensemble states must be a State (h, q)")
+    states = State(*(jnp.asarray(v) for v in states))
     state_batched = np.ndim(states.h) == 2
     params_batched = np.ndim(params.topography) == 2
     if np.ndim(states.h) not in (1, 2) or np.ndim(states.q) != np.ndim(states.h):
@@ -86,6 +90,9 @@ def _members(model: Model, states: State, params: Params) -> tuple[int, int | No
         if np.shape(states.q) != np.shape(states.h) or np.shape(states.h)[1] != model.n:
             raise JaxsphError(f"ensemble states must have shape (members, {model.n}), got "
                               f"{np.shape(states.h)} and {np.shape(states.q)}")
+    if not params_batched and np.ndim(params.kernel_width) != 0:
+        raise JaxsphError("stack every parameter over the members (jaxsph.stack_members), not the "
+                          f"kernel width alone (its shape is {np.shape(params.kernel_width)})")
     if params_batched:
         for leaf in jax.tree_util.tree_leaves(params):
             if np.ndim(leaf) < 1:
@@ -135,6 +142,7 @@ def ensemble_rollout(model: Model, states: State, params: Params, n_steps: int, 
     if isinstance(n_steps, bool) or not float(n_steps).is_integer() or int(n_steps) < 0:
         raise JaxsphError(f"number of steps must be a non-negative whole number, got {n_steps!r}")
     members, state_axis, param_axis = _members(model, states, params)
+    states = State(*(jnp.asarray(v, model.dtype) for v in states))
     devices = list(jax.devices() if devices is None else devices)
     states = _place(states, state_axis, members, devices)
     params = _place(params, param_axis, members, devices)

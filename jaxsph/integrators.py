@@ -59,6 +59,17 @@ class ExplicitRK:
     c: tuple
     shu_osher: tuple | None = None
 
+    def __post_init__(self):
+        """Tableaux given as lists become tuples, so that a method is hashable (jitted drivers
+        take it as a static argument)."""
+        def frozen(v):
+            return tuple(frozen(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+        for name in ("a", "b", "c", "shu_osher"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, frozen(value))
+
     @property
     def stages(self) -> int:
         return len(self.b)

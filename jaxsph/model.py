@@ -321,8 +321,8 @@ def _hashable(value):
 
 def _digest_value(digest, value) -> None:
     """Feed one field (array or scalar) into ``digest``, with its type, shape and bytes."""
-    if isinstance(value, np.ndarray):
-        array = np.ascontiguousarray(value)
+    if isinstance(value, (np.ndarray, jax.Array)):
+        array = np.ascontiguousarray(np.asarray(value))
         digest.update(f"{array.dtype.str}{array.shape}".encode())
         digest.update(array.tobytes())
     else:

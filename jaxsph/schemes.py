@@ -615,6 +615,18 @@ SCHEMES = {
 DEFAULT_SCHEME = "wb"
 
 
+def wb_autodiff(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
+    """:func:`wb` differentiated by JAX's own rules instead of :mod:`jaxsph.wb_adjoint`: the same
+    values, a slower and larger reverse pass, but forward mode (``jax.jvp``, ``jax.jacfwd``)
+    works, which a ``jax.custom_vjp`` does not allow."""
+    return wb(f, op, g, flux, pairs, custom_adjoint=False)
+
+
+#: ``setup(..., scheme=WB_AUTODIFF)``: the ``wb`` scheme for forward-mode derivatives
+WB_AUTODIFF = Scheme("wb", wb_autodiff, KernelGradients(), SCHEMES["wb"].summary
+                     + " (JAX's own derivatives: forward mode works)")
+
+
 def get_scheme(name: str | Scheme) -> Scheme:
     if isinstance(name, Scheme):
         return name

@@ -128,8 +128,8 @@ def step(model: Model, frozen: Frozen, state: State, t, *, integrator="euler", c
     k1 = model.tendency(state, frozen, t)
     if dt is None:
         dt = cfl_step(k1.rate, cfl)
-        if axis_name is not None:
-            dt = jax.lax.pmin(dt, axis_name)
+        if axis_name is not None:  # the smallest member's step (all_gather: differentiable, pmin is not)
+            dt = jnp.min(jax.lax.all_gather(dt, axis_name))
         if not differentiate_dt:
             dt = jax.lax.stop_gradient(dt)
         if shrink is not None:

@@ -124,3 +124,48 @@ def test_host_devices_refuses_a_running_backend_with_another_count():
     jaxsph.host_devices(have)  # same count: fine
     with pytest.raises(JaxsphError, match="already runs"):
         jaxsph.host_devices(have + 1)
+
+
+def test_gradients_flow_through_the_shared_cfl_step():
+    """The shared step is a differentiable minimum: the ensemble's gradient matches central
+    differences of its loss (a moving bump, bed directions on the bump where beds do not tie)."""
+    p = jaxsph.setup("bump-subcritical", 50, max_ratio=1.5)
+    q0 = p.scene.notes["discharge"]
+    h = p.state0.h[None] * jnp.asarray([1.0, 1.05])[:, None]
+    states = State(h, jnp.full(h.shape, q0))
+
+    def loss(z):
+        out = p.ensemble(20, states, params=p.params._replace(topography=z), check=False)
+        return jnp.sum(out.state.h ** 2 + out.state.q ** 2)
+
+    z0 = p.params.topography
+    g = jax.grad(loss)(z0)
+    d = jnp.asarray(np.random.default_rng(2).standard_normal(p.model.n) * (np.abs(p.x - 10.0) < 1.9))
+    step = 1e-7
+    fd = (float(loss(z0 + step * d)) - float(loss(z0 - step * d))) / (2 * step)
+    assert abs(float(jnp.vdot(g, d)) - fd) <= 1e-6 * abs(fd)
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda p: p.ensemble(3, member_states(p, [1.0, 1.1]), checkpoint=2), "not checkpoint"),
+    (lambda p: p.ensemble(3, member_states(p, [1.0, 1.1]),
+                          params=p.params._replace(kernel_width=jnp.stack([p.params.kernel_width] * 2))),
+     "kernel width alone"),
+])
+def test_more_bad_ensembles_are_refused(problem, call, message):
+    with pytest.raises(JaxsphError, match=message):
+        call(problem)
+
+
+def test_states_given_as_lists_are_taken():
+    p = jaxsph.setup("dam-ritter", 20)
+    h = [list(np.asarray(p.state0.h)), list(np.asarray(p.state0.h) * 1.1)]
+    out = p.ensemble(3, State(h, [[0.0] * 20] * 2), dt=1e-3)
+    assert out.state.h.shape == (2, 20)
+
+
+def test_a_custom_method_with_list_tableaux_is_hashable():
+    rk = jaxsph.ExplicitRK("mid", a=[[0.5]], b=[0.0, 1.0], c=[0.0, 0.5])
+    hash(rk)
+    p = jaxsph.setup("dam-ritter", 20)
+    solver.track_depth(p.model, p.state0, p.params, 0.01, integrator=rk)

@@ -84,3 +84,28 @@ def test_the_scheme_uses_it_where_it_applies():
     assert "custom_vjp_call" not in str(jax.make_jaxpr(lambda s: second.tendency(s).dh)(second.state0))
     rusanov = jaxsph.setup("dam-stoker", 30, flux="rusanov")
     assert "custom_vjp_call" not in str(jax.make_jaxpr(lambda s: rusanov.tendency(s).dh)(rusanov.state0))
+
+
+def test_forward_mode_through_wb_with_jax_rules():
+    """A custom_vjp has no forward mode: WB_AUTODIFF gives it back, with the same values, and
+    its directional derivative equals the reverse pass of the default scheme."""
+    from jaxsph.schemes import WB_AUTODIFF
+
+    plain_p = jaxsph.setup("bump-subcritical", 40, scheme=WB_AUTODIFF)
+    hand_p = jaxsph.setup("bump-subcritical", 40)
+    start = jaxsph.State(hand_p.state0.h, jnp.full(40, hand_p.scene.notes["discharge"]))
+    direction = jnp.asarray(np.random.default_rng(3).standard_normal(40))
+
+    def final_mass(problem):
+        def loss(z):
+            out = problem.rollout(20, state=start, params=problem.params._replace(topography=z), dt=0.02)
+            return jnp.sum(jnp.asarray(problem.w) * out.state.h ** 2)
+        return loss
+
+    z0 = hand_p.params.topography
+    value, forward = jax.jvp(final_mass(plain_p), (z0,), (direction,))
+    assert float(value) == float(final_mass(hand_p)(z0))
+    reverse = float(jnp.vdot(jax.grad(final_mass(hand_p))(z0), direction))
+    assert abs(float(forward) - reverse) <= 1e-12 * abs(reverse)
+    with pytest.raises(TypeError, match="forward-mode"):
+        jax.jvp(final_mass(hand_p), (z0,), (direction,))
