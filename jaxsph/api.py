@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 import time
@@ -153,6 +154,13 @@ class Problem:
         f = self.model.fields(state, frozen)
         return np.asarray(share(f, frozen.operator, self.model.g), dtype=np.float64)
 
+    def _check_inputs(self, state: State, params: Params) -> None:
+        """Refuse, on the host, a bad concrete state (NaN, negative depth; its layout is checked
+        before) or bad parameters (shape, NaN, datum, kernel width)."""
+        check_state(state)
+        check_params(params, self.model.n, self.model.scheme.datum_free)
+        self.model.check_width(params.kernel_width)
+
     def _checked_step_options(self, options: dict) -> dict:
         """``cfl``, ``dt`` and ``max_dt`` of a rollout checked on the host; ``max_dt`` defaults
         to the scene's."""
@@ -178,9 +186,7 @@ class Problem:
         params = self.params if params is None else params
         check_state_layout(state, self.model.n, self.model.dtype)
         if all(is_concrete(v) for v in jax.tree_util.tree_leaves((state, params))):
-            check_state(state)
-            check_params(params, self.model.n, self.model.scheme.datum_free)
-            self.model.check_width(params.kernel_width)
+            self._check_inputs(state, params)
         options = self._checked_step_options(options)
         out = rollout(self.model, state, params, n_steps, **options)
         if check and is_concrete(out.status.flags):
@@ -201,16 +207,12 @@ class Problem:
         if unknown:
             raise JaxsphError(f"ensembles take the options {', '.join(sorted(ENSEMBLE_OPTIONS))}, "
                               f"not {', '.join(unknown)}")
-        members, state_axis, param_axis = _ensemble_members(self.model, states, params)
-        states = State(*(jnp.asarray(v, self.model.dtype) for v in states))
+        members, state_axis, param_axis, states = _ensemble_members(self.model, states, params)
         if all(is_concrete(v) for v in jax.tree_util.tree_leaves((states, params))):
             for i in range(members):
-                member_state = states if state_axis is None else _member(states, i)
-                member_params = params if param_axis is None else _member(params, i)
                 try:
-                    check_state(member_state, self.model.n, self.model.dtype)
-                    check_params(member_params, self.model.n, self.model.scheme.datum_free)
-                    self.model.check_width(member_params.kernel_width)
+                    self._check_inputs(states if state_axis is None else _member(states, i),
+                                       params if param_axis is None else _member(params, i))
                 except JaxsphError as error:
                     raise JaxsphError(f"ensemble member {i}: {error}") from None
         options = self._checked_step_options(options)
@@ -221,8 +223,9 @@ class Problem:
         return out
 
 
-#: the keyword options of :meth:`Problem.ensemble` (those of :func:`jaxsph.ensembles.ensemble_rollout`)
-ENSEMBLE_OPTIONS = frozenset({"integrator", "dt", "cfl", "save_every", "max_dt", "devices"})
+#: the keyword options of :meth:`Problem.ensemble`: those of :func:`jaxsph.ensembles.ensemble_rollout`
+ENSEMBLE_OPTIONS = frozenset(name for name, p in inspect.signature(ensemble_rollout).parameters.items()
+                             if p.kind is inspect.Parameter.KEYWORD_ONLY)
 
 
 def _member(tree, i: int):

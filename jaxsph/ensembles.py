@@ -33,7 +33,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ._errors import JaxsphError
 from .model import Model, Params, State
-from .solver import Rollout, check_save_steps, rollout
+from .solver import Rollout, check_save_steps, check_steps, rollout
 
 #: name of the vmapped member axis (the axis the shared CFL step is reduced over)
 MEMBER_AXIS = "members"
@@ -71,11 +71,12 @@ def host_devices(count: int) -> None:
     os.environ["XLA_FLAGS"] = " ".join(flags + [f"--xla_force_host_platform_device_count={count}"])
 
 
-def _members(model: Model, states: State, params: Params) -> tuple[int, int | None, int | None]:
-    """Number of members and whether states / parameters carry the member axis."""
+def _members(model: Model, states: State, params: Params):
+    """Number of members, the member axis of states and of parameters (0 or ``None``: shared),
+    and the states as arrays of the model's dtype."""
     if not (isinstance(states, tuple) and len(states) == 2):
         raise JaxsphError("ensemble states must be a State (h, q)")
-    states = State(*(jnp.asarray(v) for v in states))
+    states = State(*(jnp.asarray(v, model.dtype) for v in states))
     state_batched = np.ndim(states.h) == 2
     params_batched = np.ndim(params.topography) == 2
     if np.ndim(states.h) not in (1, 2) or np.ndim(states.q) != np.ndim(states.h):
@@ -104,7 +105,7 @@ def _members(model: Model, states: State, params: Params) -> tuple[int, int | No
     members = sizes.pop()
     if members < 1:
         raise JaxsphError("an ensemble needs at least one member")
-    return members, (0 if state_batched else None), (0 if params_batched else None)
+    return members, (0 if state_batched else None), (0 if params_batched else None), states
 
 
 @partial(jax.jit, static_argnames=("model", "n_steps", "integrator", "fixed_dt", "cfl",
@@ -139,14 +140,12 @@ def ensemble_rollout(model: Model, states: State, params: Params, n_steps: int, 
     over the members (:func:`stack`). ``dt``: a fixed step, or ``None`` for the shared CFL step.
     ``devices``: where to split the members (default: all of JAX's devices of the default kind).
     """
-    if isinstance(n_steps, bool) or not float(n_steps).is_integer() or int(n_steps) < 0:
-        raise JaxsphError(f"number of steps must be a non-negative whole number, got {n_steps!r}")
-    members, state_axis, param_axis = _members(model, states, params)
-    states = State(*(jnp.asarray(v, model.dtype) for v in states))
+    n_steps = check_steps(n_steps)
+    members, state_axis, param_axis, states = _members(model, states, params)
     devices = list(jax.devices() if devices is None else devices)
     states = _place(states, state_axis, members, devices)
     params = _place(params, param_axis, members, devices)
     fixed_dt = dt is not None
-    return _run(model, int(n_steps), integrator, fixed_dt, float(cfl), check_save_steps(save_every),
+    return _run(model, n_steps, integrator, fixed_dt, float(cfl), check_save_steps(save_every),
                 None if max_dt is None else float(max_dt), state_axis, param_axis, states, params,
                 jnp.asarray(dt if fixed_dt else 0.0, model.dtype))

@@ -227,6 +227,13 @@ def check_save_steps(save_every) -> int:
     return int(save_every)
 
 
+def check_steps(n_steps) -> int:
+    """A fixed number of steps as an ``int``, refused unless it is a non-negative whole number."""
+    if isinstance(n_steps, bool) or not float(n_steps).is_integer() or int(n_steps) < 0:
+        raise JaxsphError(f"number of steps must be a non-negative whole number, got {n_steps!r}")
+    return int(n_steps)
+
+
 def check_checkpoint(checkpoint) -> int:
     """A rollout's ``checkpoint``: ``False``/``0``/``1`` (one plain scan), ``True`` (two levels)
     or a whole number of nested levels ``L >= 2``."""
@@ -280,9 +287,7 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     Nothing raises inside the scan: ``Rollout.status`` records the first failure (see
     :mod:`jaxsph.status`). ``axis_name``: see :func:`step` (ensembles share one CFL step).
     """
-    if isinstance(n_steps, bool) or not float(n_steps).is_integer() or int(n_steps) < 0:
-        raise JaxsphError(f"number of steps must be a non-negative whole number, got {n_steps!r}")
-    n_steps = int(n_steps)
+    n_steps = check_steps(n_steps)
     save_every = check_save_steps(save_every)
     levels = check_checkpoint(checkpoint)
     if dt is not None and is_concrete(dt):
