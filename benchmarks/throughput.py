@@ -42,17 +42,16 @@ def child(spec: dict) -> dict:
     if spec["cores"] == 1:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     gpu = spec["cores"] == 0
-    if spec.get("devices", 1) > 1:
-        import jaxsph
-        jaxsph.host_devices(spec["devices"])
     import resource
     import time
 
+    import jaxsph  # starts no JAX backend, so host_devices may still set the device count
+
+    if spec.get("devices", 1) > 1:
+        jaxsph.host_devices(spec["devices"])
     import jax
     import jax.numpy as jnp
     import numpy as np
-
-    import jaxsph
 
     jaxsph.enable_x64()
 
@@ -64,7 +63,6 @@ def child(spec: dict) -> dict:
 
     n, steps, members = spec["n"], spec["steps"], spec.get("members", 0)
     problem = jaxsph.setup("dam-stoker", n, scheme=spec["scheme"], ratio=1.3, dtype=spec["dtype"])
-    before = rss()
     if members:
         scale = jnp.linspace(0.9, 1.1, members, dtype=problem.model.dtype)[:, None]
         states = jaxsph.State(problem.state0.h[None] * scale, jnp.zeros((members, n), problem.model.dtype))
@@ -73,13 +71,10 @@ def child(spec: dict) -> dict:
         def run():
             return problem.ensemble(steps, states, cfl=0.9, check=False, devices=devices).state
     else:
-        compiled_holder = {}
+        rollout = jax.jit(lambda s, p: problem.rollout(steps, s, p, cfl=0.9, check=False).state)
 
         def run():
-            if "c" not in compiled_holder:
-                fn = jax.jit(lambda s, p: problem.rollout(steps, s, p, cfl=0.9, check=False).state)
-                compiled_holder["c"] = fn.lower(problem.state0, problem.params).compile()
-            return compiled_holder["c"](problem.state0, problem.params)
+            return rollout(problem.state0, problem.params)
 
     start = time.perf_counter()
     jax.block_until_ready(run())  # compile and first run
@@ -90,7 +85,7 @@ def child(spec: dict) -> dict:
         jax.block_until_ready(run())
         best = min(best, time.perf_counter() - start)
     return dict(spec, compile_s=max(first - best, 0.0), run_s=best,
-                rate=max(members, 1) * n * steps / best, rss=rss(), rss_before=before)
+                rate=max(members, 1) * n * steps / best, rss=rss())
 
 
 def measure(spec: dict) -> dict:
