@@ -107,6 +107,7 @@ class ExplicitRK:
 ROUND_OFF = 16
 
 
+@jax.custom_jvp
 def drop_round_off(h_new, h_old):
     """``h_new`` with round-off negatives set to 0::
 
@@ -118,10 +119,23 @@ def drop_round_off(h_new, h_old):
     the run's status would count it as one and stop. Only round-off is dropped: a larger
     negative depth (an unstable step) stays and is flagged. The mass this adds is below
     ``ROUND_OFF * eps * max h`` per particle, within the round-off of the mass itself; a
-    positive or zero depth is returned bit for bit (the lake at rest is untouched)."""
+    positive or zero depth is returned bit for bit (the lake at rest is untouched).
+
+    Differentiated as the identity in ``h_new`` (see :func:`_drop_round_off_jvp`)."""
     eps = jnp.finfo(h_new.dtype).eps
-    floor = -ROUND_OFF * eps * jax.lax.stop_gradient(jnp.max(h_old))
+    floor = -ROUND_OFF * eps * jnp.max(h_old)
     return jnp.where((h_new < 0) & (h_new >= floor), jnp.zeros_like(h_new), h_new)
+
+
+@drop_round_off.defjvp
+def _drop_round_off_jvp(primals, tangents):
+    """``d(drop_round_off) = dh_new``: the values it changes are round-off (at most
+    ``ROUND_OFF * eps * max h``), so it is differentiated as the update it cleans, whose
+    derivative is what finite differences of a loss see (a perturbation of the parameters moves
+    such a depth out of the round-off band). JAX's own rule would be 0 on the dropped
+    particles and would keep a mask per stage and step for the backward pass, which XLA's CPU
+    backend computes by repeating the whole depth update (5 % of a gradient, issue 10)."""
+    return drop_round_off(*primals), tangents[0]
 
 
 def _combine(state: State, dt, ks, coefficients) -> State:

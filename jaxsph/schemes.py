@@ -90,6 +90,7 @@ import jax
 import jax.numpy as jnp
 
 from ._errors import JaxsphError
+from ._stored import stored_then
 from .fluxes import hll, max_speed, wave_speeds
 from .operators import PairOperator, abs_pair_sum, pair_sum
 from .wb_adjoint import wb_tendency
@@ -311,7 +312,12 @@ def wb(f: Fields, op: PairOperator, g, flux, pairs=None, custom_adjoint=True) ->
         mom_l.append(x * t_l)
         mom_r.append(x * t_r)
         lam.append(speed)
-    return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
+
+    def sums(terms):
+        mass, mom_l, mom_r, lam = terms
+        return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
+
+    return stored_then(sums, (mass, mom_l, mom_r, lam), f.h)
 
 
 def _pressure_change(p_new, p_old, g):

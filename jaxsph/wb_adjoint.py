@@ -48,6 +48,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from ._stored import stored_then
 from .operators import PairOperator
 
 
@@ -111,15 +112,6 @@ def _wb_bwd(g, saved, cotangents):
     h_calm = jnp.where(film, 1.0, h)
     H_calm = jnp.where(film, Z + 1.0, H)
 
-    # keep(v) is v itself (v / 1 is exact), but a division, which XLA's CPU backend stores
-    # instead of copying it into every kernel that reads it (it copies cheap expressions:
-    # without these, two kernels of the backward pass held most of the pair computation).
-    # ``one`` is exactly 1 (for a finite state) but no constant XLA could fold away.
-    one = 1.0 + 0.0 * h[0]
-
-    def keep(v):
-        return v / one
-
     # every stencil row at once: left particles a (the same for each row, shape (1, m)) and
     # right particles a + k (row k - 1 of a (K, m) array)
     rows = range(1, K + 1)
@@ -169,26 +161,26 @@ def _wb_bwd(g, saved, cotangents):
     hi_d = jnp.maximum(c_d, d_d)
 
     # the pair's inputs (phi = (p, q), a = q u, speeds)
-    pl, pr = keep(jnp.where(shore, sL, HpL)), keep(jnp.where(shore, sR, HpR))
+    pl, pr = jnp.where(shore, sL, HpL), jnp.where(shore, sR, HpR)
     ql, qr = pl * uL, pr * uR
     al, ar = ql * uL, qr * uR
     lo = jnp.where(shore, lo_d, lo_w)
     hi = jnp.where(shore, hi_d, hi_w)
-    s_l, s_r = keep(jnp.minimum(lo, 0.0)), keep(jnp.maximum(hi, 0.0))
+    s_l, s_r = jnp.minimum(lo, 0.0), jnp.maximum(hi, 0.0)
 
     # HLL pair terms (schemes._pair_terms, fluxes.hll)
-    dp = keep(0.5 * g * (pr - pl) * (pr + pl))
+    dp = 0.5 * g * (pr - pl) * (pr + pl)
     spread = s_r - s_l
     sep = spread > 0
     inv = 1.0 / jnp.where(sep, spread, 1.0)
     w0 = s_r * (pr - pl) - (qr - ql)
     w1 = s_r * (qr - ql) - ((ar + dp) - al)
     n0, n1 = s_l * w0, s_l * w1
-    F0 = keep(ql + jnp.where(sep, n0 * inv, 0.0))
-    F1 = keep(al + jnp.where(sep, n1 * inv, 0.0))
+    F0 = ql + jnp.where(sep, n0 * inv, 0.0)
+    F1 = al + jnp.where(sep, n1 * inv, 0.0)
     pos, neg = F0 > 0, F0 < 0
     up = jnp.where(pos, XL, jnp.where(neg, XR, 0.5 * (XL + XR)))
-    x = keep(jnp.where(shore, 1.0, up))
+    x = jnp.where(shore, 1.0, up)
     M, TL, TR = x * F0, x * F1, x * (F1 - dp)
     speed = jnp.maximum(-s_l, s_r)
 
@@ -229,8 +221,6 @@ def _wb_bwd(g, saved, cotangents):
     bar_dp = bar_dp - bar_w1
     bar_pr = bar_pr + g * pr * bar_dp
     bar_pl = bar_pl - g * pl * bar_dp
-    bar_pl, bar_pr, bar_ql, bar_qr, bar_al, bar_ar, bar_sl, bar_sr, bar_XL, bar_XR = (
-        keep(v) for v in (bar_pl, bar_pr, bar_ql, bar_qr, bar_al, bar_ar, bar_sl, bar_sr, bar_XL, bar_XR))
 
     # a = q u, q = p u
     bar_ql = bar_ql + bar_al * uL
@@ -241,8 +231,8 @@ def _wb_bwd(g, saved, cotangents):
     bar_pr = bar_pr + bar_qr * uR
 
     # speeds s_L = min(lo, 0), s_R = max(hi, 0), then the branch select
-    bar_lo = keep(bar_sl * _to_arg(lo, 0.0, s_l))
-    bar_hi = keep(bar_sr * _to_arg(hi, 0.0, s_r))
+    bar_lo = bar_sl * _to_arg(lo, 0.0, s_l)
+    bar_hi = bar_sr * _to_arg(hi, 0.0, s_r)
     bar_lo_w, bar_lo_d = jnp.where(shore, 0.0, bar_lo), jnp.where(shore, bar_lo, 0.0)
     bar_hi_w, bar_hi_d = jnp.where(shore, 0.0, bar_hi), jnp.where(shore, bar_hi, 0.0)
     bar_HpL, bar_sL = jnp.where(shore, 0.0, bar_pl), jnp.where(shore, bar_pl, 0.0)
@@ -277,13 +267,14 @@ def _wb_bwd(g, saved, cotangents):
     bar_ZL = bar_z_ref * _to_arg(ZL, ZR, z_ref) + bar_z_star * _to_arg(ZL, ZR, z_star)
     bar_ZR = bar_z_ref * _to_arg(ZR, ZL, z_ref) + bar_z_star * _to_arg(ZR, ZL, z_star)
 
-    # back onto the particles at both ends of the pairs
-    bar_u = onto_particles(bar_uL, bar_uR)
-    bar_c = onto_particles(bar_cL, bar_cR)
-    bar_H = onto_particles(bar_raw_l, bar_raw_r)
-    bar_Hc = onto_particles(bar_HpL, bar_HpR)
-    bar_hc = onto_particles(bar_hcL, bar_hcR)
-    bar_Z = onto_particles(bar_ZL, bar_ZR)
+    # back onto the particles at both ends of the pairs (the per-pair cotangents stored first:
+    # see jaxsph._stored)
+    def all_onto(ends):
+        return tuple(onto_particles(at_left, at_right) for at_left, at_right in ends)
+
+    bar_u, bar_c, bar_H, bar_Hc, bar_hc, bar_Z = stored_then(all_onto, (
+        (bar_uL, bar_uR), (bar_cL, bar_cR), (bar_raw_l, bar_raw_r), (bar_HpL, bar_HpR),
+        (bar_hcL, bar_hcR), (bar_ZL, bar_ZR)), h)
 
     # per particle: calm films, H = h + Z, u = q / h, c = sqrt(g h)
     bar_h = jnp.where(film, 0.0, bar_hc)
