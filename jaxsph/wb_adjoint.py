@@ -128,9 +128,14 @@ def _wb_bwd(g, saved, cotangents):
 
     def onto_particles(at_left, at_right):
         """Per-pair cotangents of the left and right particles summed onto the particles."""
-        total = _pad_at(jnp.sum(jnp.broadcast_to(at_left, (K, m)), axis=0), 0, h.shape[0])
+        at_left, at_right = jnp.broadcast_to(at_left, (K, m)), jnp.broadcast_to(at_right, (K, m))
+        # rows added one by one, not by jnp.sum: XLA hands a reduction with pads to YNNPACK,
+        # which took 0.2 ms per call at N = 10 000 (a third of the backward step)
+        total = _pad_at(at_left[0], 0, h.shape[0])
         for k in rows:
-            total = _shift_into(total, jnp.broadcast_to(at_right, (K, m))[k - 1], k)
+            if k > 1:
+                total = _shift_into(total, at_left[k - 1], 0)
+            total = _shift_into(total, at_right[k - 1], k)
         return total
 
     hL, hR, ZL, ZR, HL, HR = left(h), right(h), left(Z), right(Z), left(H), right(H)
