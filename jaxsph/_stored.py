@@ -2,20 +2,23 @@
 
 A pair sum reads each pair term twice, at the pair's left particle ``a`` and at its right one
 ``a + k`` (:func:`jaxsph.operators.pair_sum`). XLA fuses a chain of cheap elementwise operations
-into every kernel that reads it, so left to itself it computes the whole pair computation
-(frames, speeds, flux, upwind fraction: a few hundred operations) once per read, inside a loop
-over particles that also selects the shifted positions and does not vectorise. On the 2-core
-development machine this made the two kernels of ``wb``'s pair sums a third of a forward step at
-N = 1 000, and the shifted sums of its hand-written reverse mode (:mod:`jaxsph.wb_adjoint`) half
-of a backward step.
+into every kernel that reads it. Left to itself it computed the whole pair computation (frames,
+speeds, flux, upwind fraction: a few hundred operations) again for each read, inside a loop
+over particles that also picks the shifted positions and does not vectorise. On the 2-core
+development machine (bump-subcritical, N = 1 000) the two kernels of ``wb``'s pair sums were
+45 % of a forward step, and the kernels that sum the cotangents of the hand-written reverse
+mode (:mod:`jaxsph.wb_adjoint`) back onto the particles were 45 % of a backward step.
 
 No fusion crosses a conditional: its operands are stored before it runs. :func:`stored_then`
 runs ``fn`` as the taken branch of a ``lax.cond`` whose predicate is true for every value
-(``x == x`` or ``x != x``, so NaN included) and which XLA cannot fold; the other branch,
-zeros, is never taken. Values are those of ``fn(operands)`` bit for bit, and derivatives go
-through as through any ``lax.cond``. Under ``vmap`` the predicate is batched and JAX turns the
-conditional into a select of both branches: values are unchanged, the boundary is gone (the
-zeros cost a fill).
+(``x == x`` or ``x != x``, NaN included) and which XLA cannot fold. The other branch returns
+zeros and is never taken. Derivatives go through as through any ``lax.cond``. Values agree with
+``fn(operands)`` to round-off: inside a kernel XLA may contract a multiply and an add into one
+fused multiply-add, which a stored product cannot join (``tests/test_stored.py``: bitwise on a
+moving bump, 4.6 eps in three entries of ``dq`` on Thacker's bowl). Equal free surfaces still
+give exactly zero pair terms, so lakes at rest stay exact. Under ``vmap`` the predicate is
+batched and JAX turns the conditional into a select of both branches: values are unchanged,
+the boundary is gone, and the zeros cost a fill.
 """
 
 from __future__ import annotations

@@ -296,19 +296,18 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     # The frozen parameters ride in the carry rather than being closed over: their cotangent
     # then accumulates step by step in one order, whatever the nesting, so checkpointed and
     # plain gradients agree to round-off of the same sums.
-    frozen = model.freeze(params)
     start = (state, t0, jnp.zeros((), model.dtype), initial_status(model, state, params, t0),
-             jnp.asarray(0, jnp.int32))
+             jnp.asarray(0, jnp.int32), model.freeze(params))
 
     def body(carry, _):
-        s, t, top, status, count = carry
+        s, t, top, status, count, frozen = carry
         out = step(model, frozen, s, t, integrator=integrator, cfl=cfl, dt=dt, max_dt=max_dt,
                    differentiate_dt=True, axis_name=axis_name)
         status = st.merge(status, out.flags, t, count + 1)
-        return (out.state, out.t, jnp.maximum(top, out.courant), status, count + 1), None
+        return (out.state, out.t, jnp.maximum(top, out.courant), status, count + 1, frozen), None
 
     if not save_every:
-        s, t, top, status, _ = nested_scan(body, start, n_steps, levels)
+        s, t, top, status, _, _ = nested_scan(body, start, n_steps, levels)
         return Rollout(s, t, None, None, top, status)
 
     # the saved intervals are the outermost level; inside each, as many levels as its share of
@@ -326,7 +325,7 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     carry, saved = jax.lax.scan(chunk, start, None, length=outer)
     if remainder:
         carry = nested_scan(body, carry, remainder, inner)
-    s, t, top, status, _ = carry
+    s, t, top, status, _, _ = carry
     return Rollout(s, t, saved[0], saved[1], top, status)
 
 
