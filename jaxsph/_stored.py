@@ -40,3 +40,17 @@ def stored_then(fn, operands, probe):
         return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(fn, ops))
 
     return jax.lax.cond(_always(probe), fn, never, operands)
+
+
+@jax.custom_batching.custom_vmap
+def anywhere(mask):
+    """``jnp.any(mask)``; under ``vmap``, whether any member has a true entry (one unbatched
+    boolean). A ``lax.cond`` on it stays a conditional for a batch of members (each member takes
+    the branch that is right for all of them), where a batched predicate would make JAX run
+    both branches and select."""
+    return jnp.any(mask)
+
+
+@anywhere.def_vmap
+def _anywhere_batched(axis_size, in_batched, mask):
+    return jnp.any(mask), False

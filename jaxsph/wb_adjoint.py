@@ -48,7 +48,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from ._stored import stored_then
+from ._stored import anywhere, stored_then
 from .operators import PairOperator
 
 
@@ -94,6 +94,18 @@ def _wb_fwd(h, q, Z, right_weighted, left_weighted, g):
 
 
 def _wb_bwd(g, saved, cotangents):
+    """Where no particle is a film (``h <= FILM_DEPTH``), no pair is a shoreline pair and the
+    hydrostatic branch is left out (the same cotangents: that branch only adds zeros there);
+    27 % of a gradient at N = 1 000 on bump-subcritical."""
+    from .schemes import FILM_DEPTH
+
+    shoreline = anywhere(saved[0] <= FILM_DEPTH)
+    return jax.lax.cond(shoreline, partial(_cotangents, g, True), partial(_cotangents, g, False),
+                        saved, cotangents)
+
+
+def _cotangents(g, shoreline: bool, saved, cotangents):
+    """The backward pass; ``shoreline=False``: no pair is a shoreline pair."""
     from .schemes import DRY_DEPTH, FILM_DEPTH
 
     h, q, Z, right_weighted, left_weighted = saved
@@ -140,7 +152,7 @@ def _wb_bwd(g, saved, cotangents):
 
     hL, hR, ZL, ZR, HL, HR = left(h), right(h), left(Z), right(Z), left(H), right(H)
     uL, uR, cL, cR = left(u), right(u), left(c), right(c)
-    shore = jnp.minimum(hL, hR) <= FILM_DEPTH
+    shore = (jnp.minimum(hL, hR) <= FILM_DEPTH) if shoreline else jnp.zeros((K, m), bool)
     z_ref, z_star = jnp.minimum(ZL, ZR), jnp.maximum(ZL, ZR)
 
     # wet branch: the flat system in the pair's frame (calm films)

@@ -10,7 +10,7 @@ import jaxsph
 from jaxsph import wb_adjoint
 from jaxsph.fluxes import hll
 from jaxsph.operators import PairOperator
-from jaxsph.schemes import fields, wb
+from jaxsph.schemes import FILM_DEPTH, fields, wb
 
 EPS = np.finfo(np.float64).eps
 
@@ -109,3 +109,32 @@ def test_forward_mode_through_wb_with_jax_rules():
     assert abs(float(forward) - reverse) <= 1e-12 * abs(reverse)
     with pytest.raises(TypeError, match="forward-mode"):
         jax.jvp(final_mass(hand_p), (z0,), (direction,))
+
+
+def test_batched_members_each_get_their_own_cotangents():
+    """Under ``vmap`` a wet member and one with dry banks share one branch of the backward pass
+    (the shoreline one, since one member needs it): each gets the cotangents of its own state,
+    as the wholly wet member gets them alone on the branch without shorelines."""
+    p, dry = thacker_later()
+    wet = jaxsph.State(dry.h + 1.0, dry.q)
+    model, g = p.model, p.model.g
+    frozen = model.freeze(p.params)
+    weights = (frozen.operator.right_weighted, frozen.operator.left_weighted)
+    rng = np.random.default_rng(11)
+    cotangents = tuple(jnp.asarray(rng.standard_normal((2, n))) for n in (60, 60, 60))
+
+    def cotangents_of(fn, h, q, bars):
+        return jax.vjp(lambda h, q: fn(h, q, frozen.topography, *weights, g), h, q)[1](bars)
+
+    extended = [model.extend(s) for s in (wet, dry)]
+    hs, qs = (jnp.stack([e[i] for e in extended]) for i in (0, 1))
+    batched = jax.vmap(lambda h, q, bars: cotangents_of(wb_adjoint.wb_tendency, h, q, bars))(hs, qs, cotangents)
+    assert not bool(jnp.any(extended[0][0] <= FILM_DEPTH)) and bool(jnp.any(extended[1][0] <= FILM_DEPTH))
+    for member in range(2):
+        bars = tuple(c[member] for c in cotangents)
+        alone = cotangents_of(wb_adjoint.wb_tendency, hs[member], qs[member], bars)
+        want = cotangents_of(plain, hs[member], qs[member], bars)
+        for got_b, got_a, w in zip(batched, alone, want):
+            scale = float(jnp.max(jnp.abs(w)))
+            assert float(jnp.max(jnp.abs(got_b[member] - w))) <= 1e3 * EPS * scale
+            assert float(jnp.max(jnp.abs(got_a - w))) <= 1e3 * EPS * scale
