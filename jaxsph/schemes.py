@@ -84,13 +84,14 @@ instead of the ramps caused limit cycles at hydraulic jumps. Positivity: the rec
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from ._errors import JaxsphError
-from ._stored import stored_then
+from ._stored import anywhere, stored_then
 from .fluxes import hll, max_speed, wave_speeds
 from .operators import PairOperator, abs_pair_sum, pair_sum
 from .wb_adjoint import wb_tendency
@@ -286,6 +287,13 @@ def wb(f: Fields, op: PairOperator, g, flux, pairs=None, custom_adjoint=True) ->
     if custom_adjoint and pairs is None and flux is hll:  # same values; hand-written reverse mode
         return Tendency(*wb_tendency(f.h, f.q, f.Z, op.right_weighted, op.left_weighted, g))
     film = f.h <= FILM_DEPTH
+    # no film anywhere: no shoreline pair, and the hydrostatic branch is left out
+    return jax.lax.cond(anywhere(film), partial(_wb_sums, True, g, flux),
+                        partial(_wb_sums, False, g, flux), f, op, pairs, film)
+
+
+def _wb_sums(shoreline: bool, g, flux, f: Fields, op: PairOperator, pairs, film) -> Tendency:
+    """:func:`wb`'s pair terms and sums; ``shoreline=False``: no pair is a shoreline pair."""
     calm = _calm(f, film)
     mass, mom_l, mom_r, lam = [], [], [], []
     rows = _rows(f, op.offsets, op.n)
@@ -293,7 +301,7 @@ def wb(f: Fields, op: PairOperator, g, flux, pairs=None, custom_adjoint=True) ->
     films = [(film[:m], film[k : k + m]) for k in range(1, op.offsets + 1)]
     for (L, R), (L_wet, R_wet), rec, sides in zip(rows, _rows(calm, op.offsets, op.n),
                                                   pairs or [None] * len(rows), films):
-        shore = jnp.minimum(L.h, R.h) <= FILM_DEPTH  # one side at most a film
+        shore = (jnp.minimum(L.h, R.h) <= FILM_DEPTH) if shoreline else jnp.zeros(L.h.shape, bool)
         Lp, Rp = _local_frame(L_wet, R_wet)
         if rec is None:
             Lr, Rr = Lp, Rp
