@@ -64,7 +64,9 @@ def test_hand_written_cotangents_equal_jax_vjp(name):
     g = model.g
     out_plain, vjp_plain = jax.vjp(lambda *a: plain(*a, g), *args)
     out_hand, vjp_hand = jax.vjp(lambda *a: wb_adjoint.wb_tendency(*a, g), *args)
-    for a, b in zip(out_plain, out_hand):  # the forward pass is the scheme's, bit for bit
+    # the forward pass is the scheme's, bit for bit, compiled the same way (JAX's linearised
+    # plain scheme above is compiled differently and may contract other multiply-adds)
+    for a, b in zip(jax.jit(lambda *a: plain(*a, g))(*args), out_hand):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     rng = np.random.default_rng(7)
     cotangents = tuple(jnp.asarray(rng.standard_normal(v.shape)) for v in out_plain)
