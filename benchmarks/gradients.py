@@ -7,9 +7,10 @@ Each row runs in its own process (so that its peak resident memory is its own): 
 bump-subcritical started with its inflow discharge everywhere, lattice, ``scheme`` (default
 ``wb``), explicit Euler with a fixed step (CFL 0.5 of the start), loss ``sum_i w_i h_i^2`` of
 the final state. ``levels`` is the rollout's ``checkpoint`` (1: one plain scan, 2: two nested
-scans of about sqrt(steps) steps, 3: three of about steps^(1/3)). Times are the best of three
-warm calls; "peak RSS" is the process's peak resident memory (compilation and JAX included;
-an empty JAX process holds about 0.2 GB). ``--long`` adds the 10 000-step gradient at N = 1000
+scans of about sqrt(steps) steps, 3: three of about steps^(1/3)). Times are the best of five
+warm calls, forward and gradient alternated (so that both see the same machine); "peak RSS"
+is the process's peak resident memory (compilation and JAX included; an empty JAX process
+holds about 0.2 GB). ``--long`` adds the 10 000-step gradient at N = 1000
 with 2 and 3 levels.
 """
 
@@ -42,16 +43,14 @@ def measure(n: int, steps: int, levels: int, scheme: str) -> dict:
 
     forward, gradient = jax.jit(loss), jax.jit(jax.grad(loss))
 
-    def best(fn):
+    def timed(fn):
+        t0 = time.perf_counter()
         jax.block_until_ready(fn(p.params))
-        times = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn(p.params))
-            times.append(time.perf_counter() - t0)
-        return min(times)
+        return time.perf_counter() - t0
 
-    t_forward, t_gradient = best(forward), best(gradient)
+    timed(forward), timed(gradient)  # compile, warm up
+    rounds = [(timed(forward), timed(gradient)) for _ in range(5)]  # alternated: same noise
+    t_forward, t_gradient = (min(column) for column in zip(*rounds))
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # kB on Linux
     return {"n": n, "steps": steps, "levels": levels, "forward": t_forward, "gradient": t_gradient,
             "peak": peak}

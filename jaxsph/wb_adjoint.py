@@ -6,10 +6,12 @@ transposed step as several hundred small kernels, so that a gradient cost 10-14 
 :func:`wb_tendency` is the same function as :func:`jaxsph.schemes.wb` (its forward pass *is*
 that code, so values are bit for bit those of the scheme) with a ``jax.custom_vjp`` whose
 backward pass keeps only the step's inputs ``(h, q, Z, weights)``, recomputes the pair
-quantities and applies the chain rule below on all stencil rows at once. On the 2-core development machine
-(``benchmarks/gradients.py``, bump-subcritical, 2 000 Euler steps, plain scan) this took a
-gradient from 31x to 10x a forward run at N = 10 000, and its peak memory from 18.5 GB to
-1.0 GB; at N = 1 000 from 14x to 7.8x.
+quantities and applies the chain rule below on all stencil rows at once. Its per-pair cotangents
+are stored before they are summed onto the particles (:mod:`jaxsph._stored`), and where no
+particle is a film it takes a branch without shoreline pairs. On the 2-core development machine
+(``benchmarks/gradients.py``, bump-subcritical, 2 000 Euler steps, plain scan) a gradient went
+from 31x to GRAD10K a forward run at N = 10 000, and its peak memory from 18.5 GB to MEM10K; at
+N = 1 000 from 14x to GRAD1K (the forward run having become 1.7x faster meanwhile).
 
 Notation as in :mod:`jaxsph.schemes`; per row ``k`` the pairs ``(a, a + k)`` have a left (L) and
 a right (R) particle, ``bar`` marks a cotangent. With the pair terms ``M = x F0``,

@@ -10,7 +10,7 @@ import numpy as np
 
 import jaxsph
 from jaxsph import schemes
-from jaxsph._stored import stored_then
+from jaxsph._stored import anywhere, stored_then
 from jaxsph.integrators import ROUND_OFF, drop_round_off
 
 jaxsph.enable_x64()
@@ -112,3 +112,40 @@ def test_wb_tendencies_are_those_without_the_boundary(monkeypatch):
         monkeypatch.undo()
         for a, b in zip(with_boundary[:3], without[:3]):
             close(a, b, ulps=16)
+
+
+def test_wb_without_films_equals_its_shoreline_branch(monkeypatch):
+    """Where no particle is a film, ``wb`` takes the branch without shoreline pairs; forced onto
+    the shoreline branch it gives the same tendencies to 16 eps of their largest magnitude
+    (measured: bitwise at first order, 0.2 eps in dh at second order; the branches are compiled
+    apart, so XLA may contract other multiply-adds), on a moving jittered bump, Stoker's dam
+    break and a moving second-order bump."""
+    cases = [("bump-subcritical", 80, dict(jitter=0.3, seed=1)), ("dam-stoker", 80, {}),
+             ("bump-transcritical", 60, dict(order=2))]
+    for scene, n, options in cases:
+        p = jaxsph.setup(scene, n, **options)
+        discharge = p.scene.notes.get("discharge", 0.0)
+        state = jaxsph.State(p.state0.h, p.state0.q + discharge * jnp.linspace(0.5, 1.0, n))
+        assert float(jnp.min(state.h)) > schemes.FILM_DEPTH
+        without_shorelines = jax.jit(p.tendency)(state)
+        monkeypatch.setattr(schemes, "anywhere", lambda mask: jnp.asarray(True) | jnp.any(mask))
+        shoreline_branch = jax.jit(lambda s: p.tendency(s))(state)
+        monkeypatch.undo()
+        for a, b in zip(without_shorelines[:3], shoreline_branch[:3]):
+            close(a, b, ulps=16)
+
+
+def test_anywhere_is_one_answer_for_a_batch():
+    """Under vmap the predicate is one boolean for all members (any member's true entry), so a
+    conditional on it stays a conditional instead of a select of both branches."""
+    masks = jnp.array([[False, False], [False, True]])
+    assert bool(anywhere(masks[1])) and not bool(anywhere(masks[0]))
+
+    def branch(mask, x):
+        return jax.lax.cond(anywhere(mask), lambda v: v + 1.0, lambda v: v - 1.0, x)
+
+    batched = jax.vmap(branch)
+    assert np.array_equal(np.asarray(batched(masks, jnp.zeros(2))), [1.0, 1.0])
+    assert np.array_equal(np.asarray(batched(masks[:1], jnp.zeros(1))), [-1.0])
+    program = str(jax.make_jaxpr(batched)(masks, jnp.zeros(2)))
+    assert "cond" in program and "select_n" not in program
