@@ -10,8 +10,8 @@ quantities and applies the chain rule below on all stencil rows at once. Its per
 are stored before they are summed onto the particles (:mod:`jaxsph._stored`), and where no
 particle is a film it takes a branch without shoreline pairs. On the 2-core development machine
 (``benchmarks/gradients.py``, bump-subcritical, 2 000 Euler steps, plain scan) a gradient went
-from 31x to GRAD10K a forward run at N = 10 000, and its peak memory from 18.5 GB to MEM10K; at
-N = 1 000 from 14x to GRAD1K (the forward run having become 1.7x faster meanwhile).
+from 31x to 4.9x a forward run at N = 10 000, and its peak memory from 18.5 GB to 0.9 GB; at
+N = 1 000 from 14x to 7.3x (5.0x before the forward run itself became 1.7x faster).
 
 Notation as in :mod:`jaxsph.schemes`; per row ``k`` the pairs ``(a, a + k)`` have a left (L) and
 a right (R) particle, ``bar`` marks a cotangent. With the pair terms ``M = x F0``,
