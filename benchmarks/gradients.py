@@ -1,7 +1,7 @@
 """What a gradient costs: forward time, reverse-mode gradient time, their ratio and peak memory.
 
     python benchmarks/gradients.py [--sizes 1000,10000] [--steps 2000] [--levels 1,2,3]
-                                   [--scheme wb] [--long]
+                                   [--cores 2] [--scheme wb] [--long]
 
 Each row runs in its own process (so that its peak resident memory is its own): scene
 bump-subcritical started with its inflow discharge everywhere, lattice, ``scheme`` (default
@@ -10,7 +10,8 @@ the final state. ``levels`` is the rollout's ``checkpoint`` (1: one plain scan, 
 scans of about sqrt(steps) steps, 3: three of about steps^(1/3)). Times are the best of five
 warm calls, forward and gradient alternated (so that both see the same machine); "peak RSS"
 is the process's peak resident memory (compilation and JAX included; an empty JAX process
-holds about 0.2 GB). ``--long`` adds the 10 000-step gradient at N = 1000
+holds about 0.2 GB). ``--cores 1`` pins each row's process to one CPU before JAX starts
+(``--cores 1,2``: both, a column of the table); by default XLA may use both cores. ``--long`` adds the 10 000-step gradient at N = 1000
 with 2 and 3 levels.
 """
 
@@ -22,10 +23,13 @@ import subprocess
 import sys
 
 
-def measure(n: int, steps: int, levels: int, scheme: str) -> dict:
+def measure(n: int, steps: int, levels: int, scheme: str, cores: int) -> dict:
+    import os
     import resource
     import time
 
+    if cores == 1:  # before JAX starts its thread pools
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     import jax
     import jax.numpy as jnp
 
@@ -52,8 +56,8 @@ def measure(n: int, steps: int, levels: int, scheme: str) -> dict:
     rounds = [(timed(forward), timed(gradient)) for _ in range(5)]  # alternated: same noise
     t_forward, t_gradient = (min(column) for column in zip(*rounds))
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # kB on Linux
-    return {"n": n, "steps": steps, "levels": levels, "forward": t_forward, "gradient": t_gradient,
-            "peak": peak}
+    return {"n": n, "steps": steps, "levels": levels, "cores": cores, "forward": t_forward,
+            "gradient": t_gradient, "peak": peak}
 
 
 def main() -> None:
@@ -61,28 +65,35 @@ def main() -> None:
     parser.add_argument("--sizes", default="1000,10000")
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--levels", default="1,2,3")
+    parser.add_argument("--cores", default="2", help="1, 2 or 1,2")
     parser.add_argument("--scheme", default="wb")
     parser.add_argument("--long", action="store_true", help="also 10 000 steps at N = 1000")
-    parser.add_argument("--one", help=argparse.SUPPRESS)  # internal: n,steps,levels of one row
+    parser.add_argument("--one", help=argparse.SUPPRESS)  # internal: n,steps,levels,cores of one row
     args = parser.parse_args()
     if args.one:
-        n, steps, levels = (int(v) for v in args.one.split(","))
-        print(json.dumps(measure(n, steps, levels, args.scheme)))
+        n, steps, levels, cores = (int(v) for v in args.one.split(","))
+        print(json.dumps(measure(n, steps, levels, args.scheme, cores)))
         return
-    rows = [(n, args.steps, lv) for n in (int(v) for v in args.sizes.split(","))
-            for lv in (int(v) for v in args.levels.split(","))]
+    core_counts = [int(v) for v in args.cores.split(",")]
+    if not set(core_counts) <= {1, 2}:
+        parser.error(f"--cores takes 1, 2 or 1,2, not {args.cores!r}")
+    cases = [(n, args.steps, lv) for n in (int(v) for v in args.sizes.split(","))
+             for lv in (int(v) for v in args.levels.split(","))]
     if args.long:
-        rows += [(1000, 10000, 2), (1000, 10000, 3)]
+        cases += [(1000, 10000, 2), (1000, 10000, 3)]
+    rows = [case + (cores,) for case in cases for cores in core_counts]
     print(f"scheme {args.scheme}, bump-subcritical, Euler, fixed dt")
-    print(f"{'N':>6s} {'steps':>6s} {'levels':>6s} {'forward s':>10s} {'gradient s':>11s} {'ratio':>6s} {'peak RSS GB':>12s}")
-    for n, steps, levels in rows:
-        done = subprocess.run([sys.executable, __file__, "--one", f"{n},{steps},{levels}", "--scheme", args.scheme],
-                              capture_output=True, text=True)
+    print(f"{'N':>6s} {'steps':>6s} {'levels':>6s} {'cores':>5s} {'forward s':>10s} {'gradient s':>11s} "
+          f"{'ratio':>6s} {'peak RSS GB':>12s}")
+    for n, steps, levels, cores in rows:
+        done = subprocess.run([sys.executable, __file__, "--one", f"{n},{steps},{levels},{cores}",
+                               "--scheme", args.scheme], capture_output=True, text=True)
         if done.returncode != 0:
-            print(f"{n:6d} {steps:6d} {levels:6d}  failed: {done.stderr.strip().splitlines()[-1]}", flush=True)
+            print(f"{n:6d} {steps:6d} {levels:6d} {cores:5d}  failed: {done.stderr.strip().splitlines()[-1]}",
+                  flush=True)
             continue
         r = json.loads(done.stdout.strip().splitlines()[-1])
-        print(f"{n:6d} {steps:6d} {levels:6d} {r['forward']:10.3f} {r['gradient']:11.3f} "
+        print(f"{n:6d} {steps:6d} {levels:6d} {cores:5d} {r['forward']:10.3f} {r['gradient']:11.3f} "
               f"{r['gradient'] / r['forward']:6.1f} {r['peak'] / 1e9:12.2f}", flush=True)
 
 
