@@ -293,7 +293,8 @@ def wb(f: Fields, op: PairOperator, g, flux, pairs=None, custom_adjoint=True) ->
 
 
 def _wb_sums(shoreline: bool, g, flux, f: Fields, op: PairOperator, pairs, film) -> Tendency:
-    """:func:`wb`'s pair terms and sums; ``shoreline=False``: no pair is a shoreline pair."""
+    """:func:`wb`'s pair terms and sums; ``shoreline=False``: no pair is a shoreline pair (the
+    mask is then a constant, so XLA folds its selects and drops the hydrostatic branch)."""
     calm = _calm(f, film)
     mass, mom_l, mom_r, lam = [], [], [], []
     rows = _rows(f, op.offsets, op.n)

@@ -107,7 +107,8 @@ def _wb_bwd(g, saved, cotangents):
 
 
 def _cotangents(g, shoreline: bool, saved, cotangents):
-    """The backward pass; ``shoreline=False``: no pair is a shoreline pair."""
+    """The backward pass; ``shoreline=False``: no pair is a shoreline pair (the mask is then a
+    constant, so XLA folds its selects and drops the hydrostatic branch)."""
     from .schemes import DRY_DEPTH, FILM_DEPTH
 
     h, q, Z, right_weighted, left_weighted = saved

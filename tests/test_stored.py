@@ -16,12 +16,6 @@ from jaxsph.integrators import ROUND_OFF, drop_round_off
 jaxsph.enable_x64()
 
 
-def shifted_sum(terms):
-    """A pair sum's shape: each term read at ``a`` and at ``a + 1``."""
-    a, b = terms
-    return jnp.pad(a * b, (0, 1)) - jnp.pad(a - b, (1, 0))
-
-
 EPS = np.finfo(np.float64).eps
 
 
@@ -33,6 +27,12 @@ def close(a, b, ulps=4):
     assert np.array_equal(np.isfinite(a), finite) and np.array_equal(a[~finite], b[~finite], equal_nan=True)
     scale = np.max(np.abs(b[finite]))
     assert np.max(np.abs(a[finite] - b[finite])) <= ulps * EPS * scale
+
+
+def shifted_sum(terms):
+    """A pair sum's shape: each term read at ``a`` and at ``a + 1``."""
+    a, b = terms
+    return jnp.pad(a * b, (0, 1)) - jnp.pad(a - b, (1, 0))
 
 
 def pair_terms(x):
@@ -96,6 +96,15 @@ def test_drop_round_off_is_differentiated_as_the_identity():
     assert np.array_equal(np.asarray(g), [1.0, 2.0, 3.0, 4.0])
 
 
+def tendencies_as_is_and_patched(monkeypatch, p, state, name, replacement):
+    """``p``'s jitted tendency at ``state``, then again with ``schemes.<name>`` replaced."""
+    as_is = jax.jit(p.tendency)(state)
+    monkeypatch.setattr(schemes, name, replacement)
+    patched = jax.jit(lambda s: p.tendency(s))(state)
+    monkeypatch.undo()
+    return as_is[:3], patched[:3]
+
+
 def test_wb_tendencies_are_those_without_the_boundary(monkeypatch):
     """``wb`` on a moving jittered bump and on Thacker's bowl with dry banks, with and without
     the boundary (jitted both ways): dh, dq and the rate agree to 16 eps of their largest
@@ -106,11 +115,9 @@ def test_wb_tendencies_are_those_without_the_boundary(monkeypatch):
     p = jaxsph.setup("thacker", 90)
     cases.append((p, p.rollout(40).state))
     for p, state in cases:
-        with_boundary = jax.jit(p.tendency)(state)
-        monkeypatch.setattr(schemes, "stored_then", lambda fn, operands, probe: fn(operands))
-        without = jax.jit(lambda s: p.tendency(s))(state)
-        monkeypatch.undo()
-        for a, b in zip(with_boundary[:3], without[:3]):
+        with_boundary, without = tendencies_as_is_and_patched(
+            monkeypatch, p, state, "stored_then", lambda fn, operands, probe: fn(operands))
+        for a, b in zip(with_boundary, without):
             close(a, b, ulps=16)
 
 
@@ -127,11 +134,9 @@ def test_wb_without_films_equals_its_shoreline_branch(monkeypatch):
         discharge = p.scene.notes.get("discharge", 0.0)
         state = jaxsph.State(p.state0.h, p.state0.q + discharge * jnp.linspace(0.5, 1.0, n))
         assert float(jnp.min(state.h)) > schemes.FILM_DEPTH
-        without_shorelines = jax.jit(p.tendency)(state)
-        monkeypatch.setattr(schemes, "anywhere", lambda mask: jnp.asarray(True) | jnp.any(mask))
-        shoreline_branch = jax.jit(lambda s: p.tendency(s))(state)
-        monkeypatch.undo()
-        for a, b in zip(without_shorelines[:3], shoreline_branch[:3]):
+        without_shorelines, shoreline_branch = tendencies_as_is_and_patched(
+            monkeypatch, p, state, "anywhere", lambda mask: jnp.asarray(True) | jnp.any(mask))
+        for a, b in zip(without_shorelines, shoreline_branch):
             close(a, b, ulps=16)
 
 
