@@ -17,7 +17,8 @@ chooses for the row's N (one thread below 300 000 particles; for an ensemble, N 
 
 Tables:
 1. schemes x N x cores: compile s, run s, M updates/s, peak resident memory per particle
-   (peak RSS of the process minus that of a 1 000-particle run, divided by N);
+   (peak RSS of the process minus that of a 1 000-particle run with the same cores, divided by
+   N; "noise" where the two differ by less than 16 MiB, the spread measured at small N);
 With ``--gpu`` every row runs on JAX's GPU instead (``benchmarks/gpu.sh``), memory being the
 device's peak allocation.
 
@@ -113,14 +114,27 @@ def default_steps(n: int) -> int:
     return max(50, int(2e7 // n))
 
 
+#: resident memory differences below this are noise: on 2026-12-20 the 10 000-particle rows came
+#: out 8 MB below to 8 MB above the 1 000-particle run, i.e. -829 to +781 bytes per particle
+MEMORY_NOISE = 16 * 2**20
+
+
+def per_particle(row: dict, baseline: dict, n: int) -> str:
+    """Peak memory per particle above the 1 000-particle baseline, or why it is not shown."""
+    if "rss" not in baseline:
+        return "n/a"
+    extra = row["rss"] - baseline["rss"]
+    return "noise" if extra < MEMORY_NOISE else f"{extra / n:.0f}"
+
+
 def throughput_table(args) -> None:
     where = "GPU memory: peak bytes in use" if args.gpu else "memory: peak resident"
     print(f"\n## Throughput ({args.dtype}; M particle-updates/s; {where} bytes per particle)\n")
     print(f"{'scheme':13s} {'N':>9s} {'cores':>5s} {'threads':>7s} {'steps':>6s} {'compile s':>9s} "
           f"{'run s':>7s} {'M upd/s':>8s} {'B/particle':>10s}")
     for scheme in args.schemes:
-        baseline = measure(dict(scheme=scheme, n=1000, steps=50, cores=0 if args.gpu else 2, repeats=1,
-                                dtype=args.dtype))
+        baselines = {cores: measure(dict(scheme=scheme, n=1000, steps=50, cores=cores, repeats=1, dtype=args.dtype))
+                     for cores in ([0] if args.gpu else args.cores)}
         for n in args.sizes:
             rates = {}
             for cores in ([0] if args.gpu else args.cores):
@@ -131,9 +145,9 @@ def throughput_table(args) -> None:
                     print(f"{scheme:13s} {n:9d} {cores!s:>5s}  failed: {r['error']}", flush=True)
                     continue
                 rates[cores] = r["rate"]
-                per = (r["rss"] - baseline.get("rss", 0)) / n
                 print(f"{scheme:13s} {n:9d} {cores!s:>5s} {r.get('threads', 0):7d} {r['steps']:6d} "
-                      f"{r['compile_s']:9.2f} {r['run_s']:7.3f} {r['rate'] / 1e6:8.1f} {per:10.0f}", flush=True)
+                      f"{r['compile_s']:9.2f} {r['run_s']:7.3f} {r['rate'] / 1e6:8.1f} "
+                      f"{per_particle(r, baselines[cores], n):>10s}", flush=True)
             for two in (2, "auto"):
                 if 1 in rates and two in rates:
                     print(f"{'':13s} {'':9s} {'':5s} {two} / 1 core: {rates[two] / rates[1]:.2f}x", flush=True)
