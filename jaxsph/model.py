@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, fields as dataclass_fields
-from functools import cached_property
+from functools import cached_property, partial
 from typing import Callable, NamedTuple
 
 import jax
@@ -29,7 +29,7 @@ from .boundaries import check_pair
 from .effects import EffectFields, check_effects, initial_parameters, total_terms
 from .fluxes import DEFAULT_FLUX, get_flux
 from .kernels import Kernel, get_kernel
-from .neighbours import Neighbourhood, build, check_capacity
+from .neighbours import Neighbourhood, build, check_capacity, take
 from .operators import PairOperator
 from .particles import ParticleSet
 from .reconstruction import FirstOrder, geometry, get_limiter, get_reconstruction
@@ -205,7 +205,7 @@ class Model:
     def operator(self, width) -> PairOperator:
         """Pair weights and volumes of the model's weight family at kernel width ``width``."""
         self.check_width(width)
-        return self.weights.operator(self.neighbourhood, self.kernel, width, self.dtype)
+        return _operator(self, width)
 
     def ghost_positions(self) -> tuple:
         """``(left, right)``: the positions of the ghost particles (NumPy arrays of ``K`` values)."""
@@ -220,8 +220,8 @@ class Model:
         if ghosts is not None and any(jnp.shape(v) != (nb.offsets,) for v in ghosts):
             raise JaxsphError(f"ghost_topography needs {nb.offsets} values on each side, got shapes "
                               f"{[jnp.shape(v) for v in ghosts]}")
-        left = z_left if self.left.uses_scene_topography else topography[nb.left_source]
-        right = z_right if self.right.uses_scene_topography else topography[nb.right_source]
+        left = z_left if self.left.uses_scene_topography else take(topography, nb.left_source)
+        right = z_right if self.right.uses_scene_topography else take(topography, nb.right_source)
         return jnp.concatenate([jnp.asarray(left, self.dtype), topography, jnp.asarray(right, self.dtype)])
 
     def effect_parameters(self, params: Params) -> tuple:
@@ -258,8 +258,8 @@ class Model:
         """Depth and discharge over the extended set, ghosts from the boundary conditions."""
         nb = self.neighbourhood
         h, q = state
-        h_l, q_l = self.left.ghost(h[nb.left_source], q[nb.left_source], h[0], q[0], self.g)
-        h_r, q_r = self.right.ghost(h[nb.right_source], q[nb.right_source], h[-1], q[-1], self.g)
+        h_l, q_l = self.left.ghost(take(h, nb.left_source), take(q, nb.left_source), h[0], q[0], self.g)
+        h_r, q_r = self.right.ghost(take(h, nb.right_source), take(q, nb.right_source), h[-1], q[-1], self.g)
         return jnp.concatenate([h_l, h, h_r]), jnp.concatenate([q_l, q, q_r])
 
     def fields(self, state: State, frozen: Frozen) -> Fields:
@@ -450,3 +450,12 @@ def make_model(
         effects=effects,
         reconstruction=reconstruction,
     )
+
+
+@partial(jax.jit, static_argnames=("model",))
+def _operator(model: Model, width) -> PairOperator:
+    """:meth:`Model.operator` as one compiled program: called on the host (``Problem.w``, a
+    run's set-up) the weight family's few dozen array operations would otherwise compile one
+    by one for every new particle count (the 30 %-jittered ``fvpm`` weights of 137 particles:
+    7 s of compilation on the 2-core machine); inside a trace it is inlined."""
+    return model.weights.operator(model.neighbourhood, model.kernel, width, model.dtype)

@@ -160,3 +160,17 @@ def check_capacity(neighbourhood: Neighbourhood, support: float) -> None:
             "rebuild the problem with a larger max_ratio (or max kernel width)"
         )
 
+
+
+def take(values, index: np.ndarray):
+    """``values[index]`` for a fixed NumPy ``index`` (the ghosts' source particles): a slice, or
+    a reversed slice for a mirror, where the indices run in steps of +1 or -1, else a gather.
+    A slice and its transpose (a pad) fuse with their neighbours; a gather's transpose is a
+    scatter-add, a kernel of its own in every backward step."""
+    index = np.asarray(index)
+    steps = set(np.diff(index).tolist())
+    runs = index.size > 0 and steps in (set(), {1}, {-1})
+    if runs and 0 <= index.min() and index.max() < values.shape[0]:
+        run = values[int(index.min()) : int(index.max()) + 1]
+        return run[::-1] if steps == {-1} else run
+    return values[index]

@@ -17,7 +17,7 @@ from typing import NamedTuple, Sequence
 
 import jax.numpy as jnp
 
-from .neighbours import Neighbourhood
+from .neighbours import Neighbourhood, take
 
 
 class PairOperator(NamedTuple):
@@ -66,7 +66,7 @@ def abs_pair_sum(op: PairOperator, values: Sequence):
 
 def extend_interior(nb: Neighbourhood, values):
     """Give ghosts the value of their source particle (e.g. ``m1`` of a mirror image)."""
-    return jnp.concatenate([values[nb.left_source], values, values[nb.right_source]])
+    return jnp.concatenate([take(values, nb.left_source), values, take(values, nb.right_source)])
 
 
 def first_moment(op: PairOperator, nb: Neighbourhood, dtype):

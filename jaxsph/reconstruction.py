@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._errors import JaxsphError
+from .neighbours import take
 
 
 def _where_positive(mask, fn, a, b):
@@ -181,8 +182,8 @@ class Muscl:
         s_h = jnp.clip(s_h, -h_i / reach_r, h_i / reach_l)
 
         def extend(s, parity_index):
-            left = geom.left_parity[parity_index] * s[geom.left_source]
-            right = geom.right_parity[parity_index] * s[geom.right_source]
+            left = geom.left_parity[parity_index] * take(s, geom.left_source)
+            right = geom.right_parity[parity_index] * take(s, geom.right_source)
             return jnp.concatenate([left, s, right])
 
         return Slopes(extend(s_h, 0), extend(s_big_h, 0), extend(s_u, 1))

@@ -260,7 +260,8 @@ def nested_scan(body, carry, n_steps: int, levels: int):
     The steps are the same as those of one plain scan, in the same order.
     """
     if levels <= 1 or n_steps <= 1:
-        carry, _ = jax.lax.scan(body, carry, None, length=n_steps)
+        import os
+        carry, _ = jax.lax.scan(body, carry, None, length=n_steps, unroll=int(os.environ.get('JAXSPH_UNROLL', '1')))
         return carry
     chunk_steps = math.ceil(n_steps ** ((levels - 1) / levels))
     chunks, remainder = divmod(n_steps, chunk_steps)
@@ -457,6 +458,7 @@ def _raise_for(loop: _Loop, fixed_dt: bool) -> None:
     status.raise_if_failed("the run")
 
 
+@partial(jax.jit, static_argnames=("model",))
 def _start(model: Model, state: State, params: Params) -> _Loop:
     t0 = jnp.asarray(0.0, model.dtype)
     return _Loop(state, t0, jnp.asarray(0), jnp.asarray(np.inf, model.dtype),

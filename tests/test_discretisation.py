@@ -153,3 +153,29 @@ def test_hll_is_upwind_for_supercritical_flow():
     out = hll(phi_l, phi_r, f_l, f_r, s_l, s_r)
     np.testing.assert_array_equal(np.asarray(out[0]), np.asarray(f_l[0]))
     np.testing.assert_array_equal(np.asarray(out[1]), np.asarray(f_l[1]))
+
+
+@pytest.mark.parametrize("index", [[2, 1, 0], [0, 1, 2], [7, 8, 9], [9], [3, 1, 2], [4, 2, 0]],
+                         ids=["mirror", "copy", "tail", "one", "unordered", "strided"])
+def test_ghost_sources_taken_by_slices_equal_gathers(index):
+    """``neighbours.take``: slices where the sources run by +-1, a gather otherwise; the same
+    values either way, and the same gradients (a slice transposes to a pad, a gather to a
+    scatter-add)."""
+    v = jnp.arange(10.0) ** 2
+    index = np.asarray(index)
+    np.testing.assert_array_equal(neighbours.take(v, index), v[index])
+    weights = jnp.arange(1.0, index.size + 1)
+    grad = jax.grad(lambda v: jnp.sum(weights * neighbours.take(v, index)))(v)
+    np.testing.assert_array_equal(grad, jax.grad(lambda v: jnp.sum(weights * v[index]))(v))
+    sliced = "gather" not in str(jax.make_jaxpr(lambda v: neighbours.take(v, index))(v))
+    assert sliced == (index.size == 1 or np.all(np.abs(np.diff(index)) == 1) and len(set(np.diff(index))) == 1)
+
+
+def test_ghost_sources_are_slices_for_walls_and_periodic_ends():
+    """The sources the neighbourhoods build (walls mirror, periodic ends copy) are runs, so no
+    step of a rollout gathers."""
+    for bc in ("dam-stoker", "simple-wave", "bump-subcritical"):
+        p = jaxsph.setup(bc, 30, jitter=0.3, seed=1)
+        nb = p.model.neighbourhood
+        for index in (nb.left_source, nb.right_source):
+            assert index.size == 1 or len(set(np.diff(index))) == 1 and abs(int(np.diff(index)[0])) == 1, (bc, index)
