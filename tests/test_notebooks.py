@@ -104,11 +104,11 @@ def test_calibration(monkeypatch):
 
 
 def test_accuracy_cost(monkeypatch):
-    # the bump's runs to steady state are the expensive part; tests/test_accuracy_cost.py runs
-    # the study on the bump, so the notebook test keeps the two unsteady scenes
-    monkeypatch.setenv("JAXSPH_NOTEBOOK_SCENES", "dam-stoker,simple-wave")
+    # every (scene, method, N) compiles its own programs; the study itself is tested on more
+    # scenes in tests/test_accuracy_cost.py, so the notebook runs on the smooth simple wave only
+    monkeypatch.setenv("JAXSPH_NOTEBOOK_SCENES", "simple-wave")
     ns = execute("accuracy_cost.ipynb", monkeypatch)
-    assert ns["SCENES"] == ("dam-stoker", "simple-wave")
+    assert ns["SCENES"] == ("simple-wave",)
     assert ns["SIZES"] == (15, 30, 60)
     rows = ns["rows"]
     assert len(rows) == len(ns["SCENES"]) * len(ns["METHODS"]) * 3

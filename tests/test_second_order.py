@@ -24,13 +24,14 @@ def order(scene, scheme, limiter, sizes, integrator="ssprk3", t_final=None):
     return float(np.log(errors[0] / errors[1]) / np.log(sizes[1] / sizes[0])), errors
 
 
-@pytest.mark.parametrize("scheme, limiter, sizes", [("hydrostatic", "vanalbada", (200, 400)),
-                                                    ("fv", "minmod", (200, 400)),
+@pytest.mark.parametrize("scheme, limiter, sizes", [("hydrostatic", "vanalbada", (100, 200)),
+                                                    ("fv", "minmod", (100, 200)),
                                                     ("wb", "minmod", (100, 200))])
 def test_second_order_on_the_subcritical_bump(scheme, limiter, sizes):
     """To t = 250 s, past the time the steady state is reached (about 215 s at N = 200 and 400;
     with minmod the residual of some runs then stalls above the scene's tolerance instead of
-    reaching it). wb runs at N = 100 -> 200 here for time; N = 200 -> 400 is in the study."""
+    reaching it). N = 100 -> 200 here for time (observed on 2026-12-20: hydrostatic/van Albada
+    2.19, fv/minmod 1.97); N = 200 -> 400 is in the accuracy-cost study."""
     observed, errors = order("bump-subcritical", scheme, limiter, sizes, t_final=250.0)
     first = jaxsph.simulate("bump-subcritical", sizes[1], scheme=scheme).l1_error()
     assert observed >= 1.7, (observed, errors)

@@ -27,7 +27,8 @@ def fvpm_operator(parts, kernel="wendland-c2", ratio=1.3, left=Wall(), right=Wal
     kern = KERNELS[kernel]
     width = ratio * parts.mean_spacing
     nb = neighbours.build(parts, left, right, radius=family.reach(kern, width))
-    return nb, family.operator(nb, kern, width, jnp.float64)
+    # one compiled program (op by op, its few dozen operations compile one by one per size)
+    return nb, jax.jit(lambda w: family.operator(nb, kern, w, jnp.float64))(width)
 
 
 def relative_zeroth_moment(op):
@@ -62,7 +63,7 @@ def test_every_family_is_antisymmetric(family):
     reach = family.reach(kern, width)
     nb = (neighbours.build(parts, Wall(), Wall(), offsets=1) if reach is None
           else neighbours.build(parts, Wall(), Wall(), radius=reach))
-    op = family.operator(nb, kern, width, jnp.float64)
+    op = jax.jit(lambda w: family.operator(nb, kern, w, jnp.float64))(width)
     K, n = nb.offsets, nb.n
     vol = np.concatenate([np.asarray(op.volumes)[nb.left_source], np.asarray(op.volumes),
                           np.asarray(op.volumes)[nb.right_source]])
@@ -122,6 +123,7 @@ def test_fvpm_differentiable_in_kernel_width():
         op = family.operator(nb, kern, width, jnp.float64)
         return jnp.sum(op.right_weighted**2) + jnp.sum(op.volumes**3)
 
+    size = jax.jit(size)
     l, step = 1.3 / 50, 1e-6 / 50
     ad = float(jax.grad(size)(l))
     fd = (float(size(l + step)) - float(size(l - step))) / (2 * step)
