@@ -1,6 +1,7 @@
 """Shared test set-up: float64 everywhere (the tests switch JAX's x64 mode on; importing jaxsph
 does not) and helpers."""
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -36,3 +37,16 @@ def run_steps(problem, n_steps, **options):
     """Jitted rollout of a problem from its initial state; NumPy arrays back."""
     out = jax.jit(lambda s, p: problem.rollout(n_steps, s, p, **options))(problem.state0, problem.params)
     return np.asarray(out.state.h), np.asarray(out.state.q), float(out.t)
+
+
+def share_model(problems: dict) -> dict:
+    """Problems on one particle set with walls (or any ends that mirror or copy the bed), given
+    the first one's model, so that they share its compiled programs: nothing in such a model
+    depends on the scene's topography; only the state and ``Params.topography`` differ."""
+    first = next(iter(problems.values()))
+    model = first.model
+    assert not (model.left.uses_scene_topography or model.right.uses_scene_topography)
+    for p in problems.values():
+        assert np.array_equal(p.x, first.x) and (p.model.left, p.model.right) == (model.left, model.right)
+        assert p.model.scheme == model.scheme and p.model.effects == model.effects
+    return {name: dataclasses.replace(p, model=model) for name, p in problems.items()}

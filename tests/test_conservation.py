@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import share_model
 from jaxsph.schemes import SCHEMES
 from jaxsph.solver import track_depth
 
@@ -19,15 +20,17 @@ def mass(result):
 
 
 @pytest.mark.parametrize("scheme", list(SCHEMES))
-@pytest.mark.parametrize("scene", ["dam-stoker", "dam-ritter"])
 @pytest.mark.parametrize("jitter", [0.0, 0.3])
-def test_mass_conserved_with_walls(scheme, scene, jitter):
-    p = jaxsph.setup(scene, 200, scheme=scheme, jitter=jitter, seed=4)
-    m0 = float(np.sum(p.w * np.asarray(p.state0.h)))
-    # long enough for the waves to reflect off both walls several times
-    r = jaxsph.run(p, t_final=100.0)
-    assert r.steps > 500
-    assert abs(mass(r) - m0) <= 1e-12 * m0
+def test_mass_conserved_with_walls(scheme, jitter):
+    """Both dam breaks on one particle set share a model, so one compiled driver."""
+    problems = share_model({scene: jaxsph.setup(scene, 200, scheme=scheme, jitter=jitter, seed=4)
+                            for scene in ("dam-stoker", "dam-ritter")})
+    for scene, p in problems.items():
+        m0 = float(np.sum(p.w * np.asarray(p.state0.h)))
+        # long enough for the waves to reflect off both walls several times
+        r = jaxsph.run(p, t_final=100.0)
+        assert r.steps > 500, scene
+        assert abs(mass(r) - m0) <= 1e-12 * m0, scene
 
 
 @pytest.mark.parametrize("scheme", list(SCHEMES))

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import EPS, run_steps
+from conftest import EPS, run_steps, share_model
+from test_lake_at_rest import LAKES, run_lakes
 from jaxsph.effects import Term
 from jaxsph.schemes import Tendency
 
@@ -61,13 +62,14 @@ def test_a_scene_without_effects_lowers_to_the_same_program_as_before_effects_ex
     assert operation_count(via_model) == operation_count(jax.jit(scheme_only).lower(p.state0).as_text())
 
 
-@pytest.mark.parametrize("scene", ["lake-immersed", "lake-emerged", "lake-step"])
 @pytest.mark.parametrize("jitter", [0.0, 0.4])
-def test_lake_at_rest_stays_exact_with_manning_friction(scene, jitter):
-    p = jaxsph.setup(with_effects(scene, jaxsph.Manning(0.033)), 100, jitter=jitter, seed=1)
-    h, q, _ = run_steps(p, 10_000)
-    np.testing.assert_array_equal(h, np.asarray(p.state0.h))
-    np.testing.assert_array_equal(q, 0.0)
+def test_lake_at_rest_stays_exact_with_manning_friction(jitter):
+    """The three lakes on one particle set, one compiled rollout (:func:`conftest.share_model`)."""
+    problems = share_model({scene: jaxsph.setup(with_effects(scene, jaxsph.Manning(0.033)), 100,
+                                                jitter=jitter, seed=1) for scene in LAKES})
+    for scene, (h, q) in run_lakes(problems, 10_000).items():
+        np.testing.assert_array_equal(h, np.asarray(problems[scene].state0.h), err_msg=scene)
+        np.testing.assert_array_equal(q, 0.0, err_msg=scene)
 
 
 @pytest.mark.parametrize("law", LAWS, ids=lambda e: e.name)

@@ -6,15 +6,28 @@ scheme wb is in fact exact, so the state is also compared bit for bit with the i
 (whose free surface equals H0 exactly in floating point, see ``scenes.exact_rest_depth``).
 """
 
+import jax
 import numpy as np
 import pytest
 
 import jaxsph
-from conftest import run_steps
+from conftest import run_steps, share_model
 
 LAKES = ["lake-immersed", "lake-emerged", "lake-step"]
 STEPS = 10_000
 N = 100
+
+
+def shared_lakes(n, **options):
+    """The lakes on one particle set, sharing one model and so one compiled program
+    (:func:`conftest.share_model`)."""
+    return share_model({scene: jaxsph.setup(scene, n, **options) for scene in LAKES})
+
+
+def run_lakes(problems, n_steps, **options):
+    """``run_steps`` of every lake through one jitted rollout: ``{scene: (h, q)}``."""
+    rollout = jax.jit(lambda s, p: next(iter(problems.values())).rollout(n_steps, s, p, **options).state)
+    return {scene: tuple(np.asarray(v) for v in rollout(p.state0, p.params)) for scene, p in problems.items()}
 
 
 def lake_errors(problem, h, q):
@@ -40,28 +53,27 @@ def test_initial_lake_is_exactly_at_rest():
         assert np.all(z[~wet] >= level)
 
 
-@pytest.mark.parametrize("scene", LAKES)
 @pytest.mark.parametrize("jitter", [0.0, 0.4])
 @pytest.mark.parametrize("weights", ["sph", "fvpm"])
-def test_wb_lake_at_rest_is_exact(scene, jitter, weights):
-    p = jaxsph.setup(scene, N, scheme="wb", jitter=jitter, seed=1, weights=weights)
-    assert p.model.weights.name == weights
-    h, q, t = run_steps(p, STEPS)
-    dH, dq, wet = lake_errors(p, h, q)
-    assert dH <= 1e-13 and dq <= 1e-13
-    assert_exactly_at_rest(p, h, q)
-    assert np.all(h[~wet] == 0.0)
-    if scene == "lake-emerged":
-        assert (~wet).sum() > 0
+def test_wb_lake_at_rest_is_exact(jitter, weights):
+    problems = shared_lakes(N, scheme="wb", jitter=jitter, seed=1, weights=weights)
+    for scene, (h, q) in run_lakes(problems, STEPS).items():
+        p = problems[scene]
+        assert p.model.weights.name == weights
+        dH, dq, wet = lake_errors(p, h, q)
+        assert dH <= 1e-13 and dq <= 1e-13, scene
+        assert_exactly_at_rest(p, h, q)
+        assert np.all(h[~wet] == 0.0)
+        if scene == "lake-emerged":
+            assert (~wet).sum() > 0
 
 
-@pytest.mark.parametrize("scene", LAKES)
 @pytest.mark.parametrize("jitter", [0.0, 0.4])
-def test_naive_lake_at_rest_is_not_balanced(scene, jitter):
-    p = jaxsph.setup(scene, N, scheme="naive", jitter=jitter, seed=1)
-    h, q, _ = run_steps(p, STEPS)
-    dH, dq, _ = lake_errors(p, h, q)
-    assert max(dH, dq) > 1e-4
+def test_naive_lake_at_rest_is_not_balanced(jitter):
+    problems = shared_lakes(N, scheme="naive", jitter=jitter, seed=1)
+    for scene, (h, q) in run_lakes(problems, STEPS).items():
+        dH, dq, _ = lake_errors(problems[scene], h, q)
+        assert max(dH, dq) > 1e-4, scene
 
 
 @pytest.mark.parametrize("scheme", ["hydrostatic", "fv"])

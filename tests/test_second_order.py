@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import run_steps
-from test_lake_at_rest import LAKES, assert_exactly_at_rest, lake_errors
+from test_lake_at_rest import assert_exactly_at_rest, lake_errors, run_lakes, shared_lakes
 
 
 def total_variation(h):
@@ -121,9 +120,9 @@ def test_no_overshoot_at_the_hydraulic_jump(scheme):
 @pytest.mark.parametrize("limiter", ["minmod", "vanalbada"])
 @pytest.mark.parametrize("jitter", [0.0, 0.4])
 def test_lake_at_rest_exact_at_second_order(scheme, limiter, jitter):
-    for scene in LAKES:
-        p = jaxsph.setup(scene, 80, scheme=scheme, jitter=jitter, seed=2, order=2, limiter=limiter)
-        h, q, _ = run_steps(p, 500, integrator="ssprk3")
+    problems = shared_lakes(80, scheme=scheme, jitter=jitter, seed=2, order=2, limiter=limiter)
+    for scene, (h, q) in run_lakes(problems, 500, integrator="ssprk3").items():
+        p = problems[scene]
         dH, dq, wet = lake_errors(p, h, q)
         assert dH == 0.0 and dq == 0.0, (scene, dH, dq)
         assert_exactly_at_rest(p, h, q)
