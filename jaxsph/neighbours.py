@@ -161,7 +161,6 @@ def check_capacity(neighbourhood: Neighbourhood, support: float) -> None:
         )
 
 
-
 def take(values, index: np.ndarray):
     """``values[index]`` for a fixed NumPy ``index`` (the ghosts' source particles): a slice, or
     a reversed slice for a mirror, where the indices run in steps of +1 or -1, else a gather.

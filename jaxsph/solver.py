@@ -260,8 +260,7 @@ def nested_scan(body, carry, n_steps: int, levels: int):
     The steps are the same as those of one plain scan, in the same order.
     """
     if levels <= 1 or n_steps <= 1:
-        import os
-        carry, _ = jax.lax.scan(body, carry, None, length=n_steps, unroll=int(os.environ.get('JAXSPH_UNROLL', '1')))
+        carry, _ = jax.lax.scan(body, carry, None, length=n_steps)
         return carry
     chunk_steps = math.ceil(n_steps ** ((levels - 1) / levels))
     chunks, remainder = divmod(n_steps, chunk_steps)
