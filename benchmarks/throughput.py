@@ -132,12 +132,13 @@ def throughput_table(args) -> None:
     print(f"\n## Throughput ({args.dtype}; M particle-updates/s; {where} bytes per particle)\n")
     print(f"{'scheme':13s} {'N':>9s} {'cores':>5s} {'threads':>7s} {'steps':>6s} {'compile s':>9s} "
           f"{'run s':>7s} {'M upd/s':>8s} {'B/particle':>10s}")
+    settings = [0] if args.gpu else args.cores
     for scheme in args.schemes:
         baselines = {cores: measure(dict(scheme=scheme, n=1000, steps=50, cores=cores, repeats=1, dtype=args.dtype))
-                     for cores in ([0] if args.gpu else args.cores)}
+                     for cores in settings}
         for n in args.sizes:
             rates = {}
-            for cores in ([0] if args.gpu else args.cores):
+            for cores in settings:
                 spec = dict(scheme=scheme, n=n, steps=args.steps or default_steps(n), cores=cores,
                             repeats=args.repeats, dtype=args.dtype)
                 r = measure(spec)

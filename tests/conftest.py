@@ -43,10 +43,8 @@ def share_model(problems: dict) -> dict:
     """Problems on one particle set with walls (or any ends that mirror or copy the bed), given
     the first one's model, so that they share its compiled programs: nothing in such a model
     depends on the scene's topography; only the state and ``Params.topography`` differ."""
-    first = next(iter(problems.values()))
-    model = first.model
+    model = next(iter(problems.values())).model
     assert not (model.left.uses_scene_topography or model.right.uses_scene_topography)
-    for p in problems.values():
-        assert np.array_equal(p.x, first.x) and (p.model.left, p.model.right) == (model.left, model.right)
-        assert p.model.scheme == model.scheme and p.model.effects == model.effects
+    for p in problems.values():  # the models differ at most in the (unused) ghost topography
+        assert dataclasses.replace(p.model, ghost_topography=model.ghost_topography) == model
     return {name: dataclasses.replace(p, model=model) for name, p in problems.items()}

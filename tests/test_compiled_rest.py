@@ -16,7 +16,6 @@ one metre inside the lake), on the lattice and with 40 % jitter. Exactness: ``q 
 bit for bit where wet, and the dry bed stays dry).
 """
 
-import dataclasses
 import functools
 
 import jax
@@ -24,6 +23,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import share_model
 from jaxsph.scenes import exact_rest_depth
 
 EXACT_SCHEMES = ["wb", "hydrostatic", "fv", "hydrodynamic"]
@@ -51,10 +51,8 @@ def lakes(scheme, jitter):
     """Both lakes on one particle set, sharing one model and so one compiled program per driver
     and integrator (walls mirror the bed, so nothing in the model depends on the scene's
     topography; only the state and ``Params.topography`` differ)."""
-    emerged = jaxsph.setup("lake-emerged", N, scheme=scheme, jitter=jitter, seed=SEED)
-    cliff = jaxsph.setup(CLIFF, N, scheme=scheme, jitter=jitter, seed=SEED)
-    assert np.array_equal(cliff.x, emerged.x)
-    return {"lake-emerged": emerged, "lake-cliff": dataclasses.replace(cliff, model=emerged.model)}
+    return share_model({"lake-emerged": jaxsph.setup("lake-emerged", N, scheme=scheme, jitter=jitter, seed=SEED),
+                        "lake-cliff": jaxsph.setup(CLIFF, N, scheme=scheme, jitter=jitter, seed=SEED)})
 
 
 def rest_errors(p, h, q, where):
