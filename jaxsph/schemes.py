@@ -216,6 +216,19 @@ def _rate(op, speeds):
     return 2.0 * abs_pair_sum(op, speeds)
 
 
+def _conservative_sums(op):
+    """The sums of pair terms ``(mass, mom_l, mom_r, lam)`` (lists over the stencil rows) into a
+    tendency: ``dh = -2 sum_j w_j F^h_ij Psi_ij``, ``dq = -2 sum_j w_j T_ij Psi_ij`` (``T`` seen
+    from each end, :func:`jaxsph.operators.pair_sum`) and the CFL rate ``2 sum_j w_j |Psi_ij|
+    lambda_ij``. Schemes call it through :func:`jaxsph._stored.stored_then`, so that the pair
+    terms are computed once, not again inside each kernel of the sums."""
+    def sums(terms):
+        mass, mom_l, mom_r, lam = terms
+        return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
+
+    return sums
+
+
 def _frame_at(F: Fields, z_ref) -> Fields:
     """``F`` measured from the datum ``z_ref``: ``H' = H - z_ref``, ``X' = h / H'``."""
     big_h = F.H - z_ref
@@ -321,12 +334,7 @@ def _wb_sums(shoreline: bool, g, flux, f: Fields, op: PairOperator, pairs, film)
         mom_l.append(x * t_l)
         mom_r.append(x * t_r)
         lam.append(speed)
-
-    def sums(terms):
-        mass, mom_l, mom_r, lam = terms
-        return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
-
-    return stored_then(sums, (mass, mom_l, mom_r, lam), f.h)
+    return stored_then(_conservative_sums(op), (mass, mom_l, mom_r, lam), f.h)
 
 
 def _pressure_change(p_new, p_old, g):
@@ -392,11 +400,15 @@ def naive(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
         dz_l.append(R.Z - L.Z)
         dz_r.append(L.Z - R.Z)
         lam.append(speed)
-    h_i = f.h[K : K + n]
-    source = -g * h_i * pair_sum(op, dz_l, dz_r)
-    return Tendency(
-        -2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom, mom) + source, _rate(op, lam)
-    )
+
+    def sums(terms):
+        mass, mom, dz_l, dz_r, lam = terms
+        source = -g * f.h[K : K + n] * pair_sum(op, dz_l, dz_r)
+        return Tendency(
+            -2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom, mom) + source, _rate(op, lam)
+        )
+
+    return stored_then(sums, (mass, mom, dz_l, dz_r, lam), f.h)
 
 
 def hydrostatic(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
@@ -414,7 +426,7 @@ def hydrostatic(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
         mom_l.append(t_l - L.q * L.u)
         mom_r.append(t_r - R.q * R.u)
         lam.append(speed)
-    return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
+    return stored_then(_conservative_sums(op), (mass, mom_l, mom_r, lam), f.h)
 
 
 class SteadyCandidate(NamedTuple):
@@ -585,7 +597,7 @@ def hydrodynamic(f: Fields, op: PairOperator, g, flux) -> Tendency:
         mom_l.append(t_l - kinetic_l)
         mom_r.append(t_r - kinetic_r)
         lam.append(speed * growth)
-    return Tendency(-2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom_l, mom_r), _rate(op, lam))
+    return stored_then(_conservative_sums(op), (mass, mom_l, mom_r, lam), f.h)
 
 
 def hydrodynamic_pairs(f: Fields, op: PairOperator, g):
