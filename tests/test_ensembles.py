@@ -98,7 +98,7 @@ SHARDED = textwrap.dedent("""
     import jax, jax.numpy as jnp, numpy as np
     jaxsph.enable_x64()
     assert len(jax.devices()) == 2
-    p = jaxsph.setup("dam-ritter", 64, jitter=0.2, seed=5)
+    p = jaxsph.setup("dam-ritter", 64)  # the lattice: what is split is the same on any particles
     h = p.state0.h[None] * jnp.asarray([0.5, 0.8, 1.0, 2.0])[:, None]
     states = jaxsph.State(h, jnp.zeros_like(h))
     split = p.ensemble(30, states)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import share_model
 from jaxsph.solver import track_depth
 
 SCHEMES = ["wb", "poster", "naive", "hydrostatic", "fv", "hydrodynamic"]
@@ -72,22 +73,28 @@ def min_depth(scene, scheme, integrator, cfl, t_final=T_FINAL, n=N):
 
 def _cases():
     """Every scheme with the multi-stage integrators (Euler's positivity is covered for every
-    scheme by tests/test_conservation.py and tests/test_properties.py) on the beach and the
+    scheme by tests/test_conservation.py and tests/test_properties.py), each on the beach and the
     square-wave bottom (the cliff runs for every scheme x integrator in ``jaxsph study
     stability``; CI time)."""
-    for scene in ("beach", "square"):
-        for scheme in SCHEMES:
-            for integrator in ("ssprk2", "ssprk3"):
-                marks = ([pytest.mark.xfail(strict=True, reason="poster + ssprk3 at fronts over topography: open")]
-                         if (scene, scheme, integrator) in OPEN else [])
-                yield pytest.param(scene, scheme, integrator, marks=marks)
+    for scheme in SCHEMES:
+        for integrator in ("ssprk2", "ssprk3"):
+            marks = ([pytest.mark.xfail(strict=True, reason="poster + ssprk3 at fronts over topography: open")]
+                     if any((scene, scheme, integrator) in OPEN for scene in DAMS) else [])
+            yield pytest.param(scheme, integrator, marks=marks)
 
 
-@pytest.mark.parametrize("scene, scheme, integrator", list(_cases()))
-def test_dam_over_topography_stays_positive(scene, scheme, integrator):
-    h_min, t, finite = min_depth(SCENES[scene], scheme, integrator, 0.9)
-    assert finite and t == T_FINAL
-    assert h_min >= 0.0
+#: the dams run by test_dam_over_topography_stays_positive (walls on one particle set: one model)
+DAMS = ("beach", "square")
+
+
+@pytest.mark.parametrize("scheme, integrator", list(_cases()))
+def test_dam_over_topography_stays_positive(scheme, integrator):
+    dams = share_model({scene: jaxsph.setup(SCENES[scene], N, scheme=scheme) for scene in DAMS})
+    for scene, p in dams.items():
+        out = track_depth(p.model, p.state0, p.params, T_FINAL, integrator=integrator, cfl=0.9)
+        finite = bool(np.all(np.isfinite(np.asarray(out.state.h))) and np.all(np.isfinite(np.asarray(out.state.q))))
+        assert finite and float(out.t) == T_FINAL, scene
+        assert float(out.min_depth) >= 0.0, (scene, float(out.min_depth))
 
 
 @pytest.mark.parametrize("integrator", ["ssprk3"])
