@@ -20,10 +20,11 @@ give exactly zero pair terms, so lakes at rest stay exact. Under ``vmap`` the pr
 batched and JAX turns the conditional into a select of both branches: values are unchanged,
 the boundary is gone, and the zeros cost a fill.
 
-Used by ``wb``, ``hydrostatic``, ``naive`` and ``hydrodynamic`` (in 2026-12-20's side-by-side
-runs of ``benchmarks/throughput.py``, one core: ``hydrodynamic`` 2.2 -> 7 M updates/s at
-N = 1e5, ``hydrostatic`` 27-30 -> 39-45). Not by ``poster``: its flat wet regions are exactly
-at rest only when the sums are fused with the pair terms (stored, ``dq`` is 4.4e-17 there).
+Used by ``wb``, ``hydrostatic``, ``naive`` and ``hydrodynamic`` (2026-12-20, side-by-side
+runs of ``benchmarks/throughput.py``: ``hydrodynamic`` 2-3.4x faster at N = 1e4-1e6 on one
+core and on two; ``hydrostatic`` and ``naive`` within that day's noise, README "Benchmarks").
+Not by ``poster``: its flat wet regions are exactly at rest only when the sums are fused with
+the pair terms (stored, ``dq`` is 4.4e-17 there).
 """
 
 from __future__ import annotations

@@ -65,10 +65,18 @@ def tracked(scene, scheme, integrator, cfl, t_final=T_FINAL, n=N):
     return track_depth(p.model, p.state0, p.params, t_final, integrator=integrator, cfl=cfl)
 
 
-def min_depth(scene, scheme, integrator, cfl, t_final=T_FINAL, n=N):
-    out = tracked(scene, scheme, integrator, cfl, t_final, n)
+def depth_report(out):
+    """``(min h over every step, final t, whether the final state is finite)`` of a tracked run."""
     finite = bool(np.all(np.isfinite(np.asarray(out.state.h))) and np.all(np.isfinite(np.asarray(out.state.q))))
     return float(out.min_depth), float(out.t), finite
+
+
+def min_depth(scene, scheme, integrator, cfl, t_final=T_FINAL, n=N):
+    return depth_report(tracked(scene, scheme, integrator, cfl, t_final, n))
+
+
+#: the dams run by test_dam_over_topography_stays_positive (walls on one particle set: one model)
+DAMS = ("beach", "square")
 
 
 def _cases():
@@ -83,18 +91,14 @@ def _cases():
             yield pytest.param(scheme, integrator, marks=marks)
 
 
-#: the dams run by test_dam_over_topography_stays_positive (walls on one particle set: one model)
-DAMS = ("beach", "square")
-
-
 @pytest.mark.parametrize("scheme, integrator", list(_cases()))
 def test_dam_over_topography_stays_positive(scheme, integrator):
     dams = share_model({scene: jaxsph.setup(SCENES[scene], N, scheme=scheme) for scene in DAMS})
     for scene, p in dams.items():
-        out = track_depth(p.model, p.state0, p.params, T_FINAL, integrator=integrator, cfl=0.9)
-        finite = bool(np.all(np.isfinite(np.asarray(out.state.h))) and np.all(np.isfinite(np.asarray(out.state.q))))
-        assert finite and float(out.t) == T_FINAL, scene
-        assert float(out.min_depth) >= 0.0, (scene, float(out.min_depth))
+        h_min, t, finite = depth_report(track_depth(p.model, p.state0, p.params, T_FINAL,
+                                                    integrator=integrator, cfl=0.9))
+        assert finite and t == T_FINAL, scene
+        assert h_min >= 0.0, (scene, h_min)
 
 
 @pytest.mark.parametrize("integrator", ["ssprk3"])
