@@ -12,6 +12,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -29,8 +30,8 @@ from .reconstruction import DEFAULT_LIMITER
 from .particles import ParticleSet, check_count, check_seed, jittered, lattice
 from .scenes import Scene, call_user_code, get_scene
 from .schemes import DEFAULT_SCHEME, get_scheme
-from .solver import (DEFAULT_MAX_STEPS, Rollout, check_cfl, check_dt, check_max_dt, integrate, is_concrete,
-                     rollout, warm_up)
+from .solver import (DEFAULT_MAX_STEPS, Rollout, as_model_arrays, check_cfl, check_dt, check_max_dt,
+                     compiled_rollout, integrate, is_concrete, rollout, warm_up)
 from .status import Status
 from .weights import CORRECTIONS, FiniteVolumeParticles, KernelGradients, get_weights
 
@@ -138,6 +139,10 @@ class Problem:
         (default: the initial one) and time ``t``."""
         state = self.state0 if state is None else state
         params = self.params if params is None else params
+        if all(is_concrete(v) for v in jax.tree_util.tree_leaves((state, params, t))):
+            self.model.check_width(params.kernel_width)
+            state, params = as_model_arrays(self.model, (state, params))
+            return _compiled_tendency(self.model, state, params, jnp.asarray(t, self.model.dtype))
         return self.model.tendency(state, self.model.freeze(params), t)
 
     def share(self, state: State | None = None, params: Params | None = None) -> np.ndarray:
@@ -150,9 +155,9 @@ class Problem:
                               "(only hydrodynamic blends two reconstructions)")
         state = self.state0 if state is None else state
         params = self.params if params is None else params
-        frozen = self.model.freeze(params)
-        f = self.model.fields(state, frozen)
-        return np.asarray(share(f, frozen.operator, self.model.g), dtype=np.float64)
+        self.model.check_width(params.kernel_width)
+        state, params = as_model_arrays(self.model, (state, params))
+        return np.asarray(_compiled_share(self.model, state, params), dtype=np.float64)
 
     def _check_inputs(self, state: State, params: Params) -> None:
         """Refuse, on the host, a bad concrete state (NaN, negative depth; its layout is checked
@@ -188,7 +193,11 @@ class Problem:
         if all(is_concrete(v) for v in jax.tree_util.tree_leaves((state, params))):
             self._check_inputs(state, params)
         options = self._checked_step_options(options)
-        out = rollout(self.model, state, params, n_steps, **options)
+        concrete = all(is_concrete(v) for v in jax.tree_util.tree_leaves((state, params, options)))
+        if concrete and set(options) <= COMPILED_ROLLOUT_OPTIONS:
+            out = compiled_rollout(self.model, state, params, n_steps, **options)
+        else:
+            out = rollout(self.model, state, params, n_steps, **options)
         if check and is_concrete(out.status.flags):
             out.status.raise_if_failed("the rollout")
         return out
@@ -225,6 +234,25 @@ class Problem:
             for i in range(members):
                 _member(status, i).raise_if_failed(f"ensemble member {i}")
         return out
+
+
+#: the keyword options of :meth:`Problem.rollout` that :func:`jaxsph.solver.compiled_rollout` takes
+COMPILED_ROLLOUT_OPTIONS = frozenset(name for name, p in inspect.signature(compiled_rollout).parameters.items()
+                                     if p.kind is inspect.Parameter.KEYWORD_ONLY)
+
+
+@partial(jax.jit, static_argnames=("model",))
+def _compiled_tendency(model: Model, state: State, params: Params, t):
+    """:meth:`Problem.tendency` on concrete inputs, compiled once per model (outside ``jit`` the
+    scheme's ``lax.cond`` branches would be traced and compiled again at every call)."""
+    return model.tendency(state, model.freeze(params), t)
+
+
+@partial(jax.jit, static_argnames=("model",))
+def _compiled_share(model: Model, state: State, params: Params):
+    """:meth:`Problem.share` as one program per model."""
+    frozen = model.freeze(params)
+    return model.scheme.share(model.fields(state, frozen), frozen.operator, model.g)
 
 
 #: the keyword options of :meth:`Problem.ensemble`: those of :func:`jaxsph.ensembles.ensemble_rollout`

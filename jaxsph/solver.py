@@ -72,6 +72,14 @@ def check_max_dt(max_dt) -> None:
         raise JaxsphError(f"maximum time step max_dt must be positive and finite, got {max_dt}")
 
 
+def as_model_arrays(model: Model, tree):
+    """Every leaf of ``tree`` (a state, parameters) as an array of the model's dtype that is not
+    weakly typed. ``jit`` keys its programs on weak types too: without this, a state made by
+    ``jnp.full(n, 1.0)``, or a kernel width given as a Python float, would compile a second
+    program for the same problem."""
+    return jax.tree_util.tree_map(lambda v: jnp.asarray(v, model.dtype), tree)
+
+
 def residual(model: Model, state: State, k) -> jnp.ndarray:
     """Scaled max-norm of the tendency (see the module docstring)."""
     tiny = jnp.finfo(state.h.dtype).tiny
@@ -332,6 +340,40 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     return Rollout(s, t, saved[0], saved[1], top, status)
 
 
+@partial(jax.jit, static_argnames=("model", "n_steps", "integrator", "save_every", "checkpoint",
+                                   "fixed_dt", "capped"))
+def _rollout_program(model, state, params, dt, cfl, t0, max_dt, *, n_steps, integrator, save_every,
+                     checkpoint, fixed_dt, capped) -> Rollout:
+    """:func:`rollout` as one compiled program, keyed on the model, the step count and which
+    options are set; ``dt``, ``cfl``, ``t0`` and ``max_dt`` are its arguments."""
+    return rollout(model, state, params, n_steps, integrator=integrator, dt=dt if fixed_dt else None,
+                   cfl=cfl, save_every=save_every, checkpoint=checkpoint, t0=t0,
+                   max_dt=max_dt if capped else None)
+
+
+def compiled_rollout(model: Model, state: State, params: Params, n_steps: int, *, integrator="euler",
+                     dt=None, cfl=0.9, save_every: int = 0, checkpoint=False, t0=0.0,
+                     max_dt=None) -> Rollout:
+    """:func:`rollout` on concrete inputs, compiled once per model, step count, integrator,
+    ``save_every`` and ``checkpoint`` (and whether ``dt`` and ``max_dt`` are given), so that a
+    second call with other values of ``dt``, ``cfl``, ``t0`` or ``max_dt``, another state or
+    other parameters reuses the program. Called outside ``jit``, :func:`rollout` itself would
+    compile its scan again at every call (JAX caches an eager ``lax.scan`` on the traced body,
+    which is new each time). Inside a trace, call :func:`rollout`."""
+    n_steps = check_steps(n_steps)
+    save_every = check_save_steps(save_every)
+    levels = check_checkpoint(checkpoint)
+    check_dt(dt)
+    check_max_dt(max_dt)
+    dtype = model.dtype
+    state, params = as_model_arrays(model, (state, params))
+    return _rollout_program(model, state, params, jnp.asarray(0.0 if dt is None else dt, dtype),
+                            jnp.asarray(cfl, dtype), jnp.asarray(t0, dtype),
+                            jnp.asarray(np.inf if max_dt is None else max_dt, dtype),
+                            n_steps=n_steps, integrator=integrator, save_every=save_every,
+                            checkpoint=levels, fixed_dt=dt is not None, capped=max_dt is not None)
+
+
 class Tracked(NamedTuple):
     """Outcome of :func:`track_depth`: final state and time, step count, the smallest depth
     met after any step (a positivity check that does not depend on where frames are saved),
@@ -356,6 +398,7 @@ def track_depth(model: Model, state: State, params: Params, t_final, *, integrat
     check_cfl(cfl)
     check_max_dt(max_dt)
     max_dt = None if max_dt is None else float(max_dt)
+    state, params = as_model_arrays(model, (state, params))
     return _track(model, get_integrator(integrator), float(cfl), max_dt, state, params,
                   jnp.asarray(t_final, model.dtype))
 
@@ -474,6 +517,7 @@ def _call_advance(model, integrator, dt, params, loop, t_stop, tol, max_steps, c
 
 def warm_up(model: Model, state: State, params: Params, *, integrator="euler", dt=None) -> None:
     """Compile the forward loop without taking a step (so timings exclude compilation)."""
+    state, params = as_model_arrays(model, (state, params))
     loop = _call_advance(model, integrator, dt, params, _start(model, state, params), 1.0, -np.inf, 0, 0.5)
     jax.block_until_ready(loop.state)
 
@@ -537,6 +581,7 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
     chunk_steps = int(chunk_steps)
     if chunk_steps < 1:
         raise JaxsphError(f"chunk_steps must be at least 1, got {chunk_steps}")
+    state, params = as_model_arrays(model, (state, params))
     loop = _start(model, state, params)
     _raise_for(loop, dt is not None)
     times, frames = [0.0], [State(np.asarray(state.h), np.asarray(state.q))]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from jaxsph import solver
+from jaxsph import api, solver
 
 TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
@@ -70,3 +70,31 @@ def test_scenes_that_differ_only_in_topography_beyond_the_domain_are_not_equal()
     a = jaxsph.setup("bump-subcritical", 60)
     b = jaxsph.setup("lake-immersed", 60)
     assert a.model != b.model
+
+
+def test_eager_rollouts_and_tendencies_compile_once():
+    """``Problem.rollout`` and ``Problem.tendency`` called outside ``jit`` reuse one program per
+    model and options: a second call with another CFL number or a fixed step of another length
+    neither traces nor compiles again. A weakly typed state (``jnp.full`` of a Python float) or a
+    kernel width given as a Python float reuses the program too (only the cast to the model's
+    dtype is compiled), and gives what that program gives for the same values."""
+    problem = jaxsph.setup("thacker", 40)
+    first = problem.rollout(5, cfl=0.5)
+    fixed = problem.rollout(5, dt=1e-3)
+    problem.tendency()
+    with compile_events() as seen:
+        again = problem.rollout(5, cfl=0.5)
+        other_cfl = problem.rollout(5, cfl=0.4)
+        problem.rollout(5, dt=2e-3)
+        problem.tendency(t=0.5)
+    assert seen == [], f"an eager call traced or compiled again: {seen}"
+    np.testing.assert_array_equal(again.state.h, first.state.h)
+    assert float(other_cfl.t) < float(first.t)
+    programs = (solver._rollout_program._cache_size(), api._compiled_tendency._cache_size())
+    weak = jaxsph.State(problem.state0.h, jax.numpy.full(40, 0.0))
+    assert weak.q.weak_type
+    width = problem.params._replace(kernel_width=float(problem.params.kernel_width))
+    weak_run = problem.rollout(5, state=weak, params=width, dt=1e-3)
+    problem.tendency(weak, width)
+    assert (solver._rollout_program._cache_size(), api._compiled_tendency._cache_size()) == programs
+    np.testing.assert_array_equal(weak_run.state.h, fixed.state.h)

@@ -1,6 +1,8 @@
 """The hand-written reverse mode of ``wb`` (first order, HLL) against ``jax.vjp`` of the plain
 scheme: the same cotangents, to round-off, on wet, moving, dry, tied and resting states."""
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,9 +23,17 @@ def plain(h, q, Z, rw, lw, g):
     return k.dh, k.dq, k.rate
 
 
+@partial(jax.jit, static_argnums=(0, 3))
+def cotangents(tendency, args, bars, g):
+    """The cotangents of ``args`` that the vector-Jacobian product of ``tendency`` gives for
+    ``bars``, as one compiled program (eagerly, every call would compile the scheme's
+    branches again)."""
+    return jax.vjp(lambda *a: tendency(*a, g), *args)[1](bars)
+
+
 def moving_bump():
     p = jaxsph.setup("bump-subcritical", 60, jitter=0.3, seed=2)
-    return p, jaxsph.State(p.state0.h, jnp.full(60, p.scene.notes["discharge"]))
+    return p, jaxsph.State(p.state0.h, jnp.full(60, p.scene.notes["discharge"], dtype=jnp.float64))
 
 
 def thacker_later():
@@ -45,11 +55,16 @@ def emerged_lake():
 
 
 def wide_kernel():
-    """Kernel width 2 dx: more stencil rows."""
-    p = jaxsph.setup("bump-transcritical", 40, ratio=2.0)
-    return p, jaxsph.State(p.state0.h, jnp.full(40, p.scene.notes["discharge"]))
+    """Kernel width 2.5 dx on the lattice: five stencil rows, where the default width has two."""
+    p = jaxsph.setup("bump-transcritical", 60, ratio=2.5)
+    assert p.model.neighbourhood.offsets == 5
+    return p, jaxsph.State(p.state0.h, jnp.full(60, p.scene.notes["discharge"], dtype=jnp.float64))
 
 
+# Every case but Thacker's has 60 particles and 5 stencil rows, so that JAX's reverse mode of the
+# plain scheme (about 20 s to compile) is compiled twice for the five cases, not five times. The
+# states are float64 arrays that are not weakly typed (jnp.full of a Python float is), for the same
+# reason: a weak type is another compiled program.
 CASES = {"moving-bump": moving_bump, "thacker": thacker_later, "ritter-front": ritter_front,
          "emerged-lake": emerged_lake, "wide-kernel": wide_kernel}
 
@@ -62,15 +77,16 @@ def test_hand_written_cotangents_equal_jax_vjp(name):
     h, q = model.extend(state)
     args = (h, q, frozen.topography, frozen.operator.right_weighted, frozen.operator.left_weighted)
     g = model.g
-    out_plain, vjp_plain = jax.vjp(lambda *a: plain(*a, g), *args)
-    out_hand, vjp_hand = jax.vjp(lambda *a: wb_adjoint.wb_tendency(*a, g), *args)
-    # the forward pass is the scheme's, bit for bit, compiled the same way (JAX's linearised
-    # plain scheme above is compiled differently and may contract other multiply-adds)
-    for a, b in zip(jax.jit(lambda *a: plain(*a, g))(*args), out_hand):
+    out_plain = jax.jit(plain, static_argnums=5)(*args, g)
+    out_hand = jax.jit(wb_adjoint.wb_tendency, static_argnums=5)(*args, g)
+    # the forward pass is the scheme's, bit for bit, compiled the same way
+    for a, b in zip(out_plain, out_hand):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     rng = np.random.default_rng(7)
-    cotangents = tuple(jnp.asarray(rng.standard_normal(v.shape)) for v in out_plain)
-    for want, got, label in zip(vjp_plain(cotangents), vjp_hand(cotangents), ("h", "q", "Z", "w_R", "w_L")):
+    bars = tuple(jnp.asarray(rng.standard_normal(v.shape)) for v in out_plain)
+    want_all = cotangents(plain, args, bars, g)
+    got_all = cotangents(wb_adjoint.wb_tendency, args, bars, g)
+    for want, got, label in zip(want_all, got_all, ("h", "q", "Z", "w_R", "w_L")):
         want, got = np.asarray(want), np.asarray(got)
         assert np.all(np.isfinite(got)), label
         scale = np.max(np.abs(want))
@@ -123,17 +139,17 @@ def test_batched_members_each_get_their_own_cotangents():
     frozen = model.freeze(p.params)
     weights = (frozen.operator.right_weighted, frozen.operator.left_weighted)
     rng = np.random.default_rng(11)
-    cotangents = tuple(jnp.asarray(rng.standard_normal((2, n))) for n in (60, 60, 60))
+    member_bars = tuple(jnp.asarray(rng.standard_normal((2, n))) for n in (60, 60, 60))
 
     def cotangents_of(fn, h, q, bars):
-        return jax.vjp(lambda h, q: fn(h, q, frozen.topography, *weights, g), h, q)[1](bars)
+        return cotangents(fn, (h, q, frozen.topography) + weights, bars, g)[:2]
 
     extended = [model.extend(s) for s in (wet, dry)]
     hs, qs = (jnp.stack([e[i] for e in extended]) for i in (0, 1))
-    batched = jax.vmap(lambda h, q, bars: cotangents_of(wb_adjoint.wb_tendency, h, q, bars))(hs, qs, cotangents)
+    batched = jax.jit(jax.vmap(partial(cotangents_of, wb_adjoint.wb_tendency)))(hs, qs, member_bars)
     assert not bool(jnp.any(extended[0][0] <= FILM_DEPTH)) and bool(jnp.any(extended[1][0] <= FILM_DEPTH))
     for member in range(2):
-        bars = tuple(c[member] for c in cotangents)
+        bars = tuple(c[member] for c in member_bars)
         alone = cotangents_of(wb_adjoint.wb_tendency, hs[member], qs[member], bars)
         want = cotangents_of(plain, hs[member], qs[member], bars)
         for got_b, got_a, w in zip(batched, alone, want):
