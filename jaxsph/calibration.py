@@ -614,7 +614,9 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
         updates, opt_state = optimizer.update(grad, opt_state, v)
         v = jnp.clip(optax.apply_updates(v, updates), lower, upper)
     bar.close()
-    final = float(jax.jit(scaled_loss)(v))
+    # the loss at the last values from the program already compiled (its gradient is dropped):
+    # one more run costs less than compiling the forward loss on its own
+    final = float(value_and_grad(v)[0])
     if not math.isfinite(final):
         raise JaxsphError(f"calibration: the loss after the last update is not finite ({final}); "
                           "lower the step (cfl or dt) or tighten the bounds")

@@ -34,8 +34,9 @@ def _float64():
 
 
 def run_steps(problem, n_steps, **options):
-    """Jitted rollout of a problem from its initial state; NumPy arrays back."""
-    out = jax.jit(lambda s, p: problem.rollout(n_steps, s, p, **options))(problem.state0, problem.params)
+    """Rollout of a problem from its initial state, compiled (``Problem.rollout`` on concrete
+    inputs runs one program per model and options); NumPy arrays back."""
+    out = problem.rollout(n_steps, **options)
     return np.asarray(out.state.h), np.asarray(out.state.q), float(out.t)
 
 
