@@ -399,14 +399,18 @@ def track_depth(model: Model, state: State, params: Params, t_final, *, integrat
     check_max_dt(max_dt)
     max_dt = None if max_dt is None else float(max_dt)
     state, params = as_model_arrays(model, (state, params))
-    return _track(model, get_integrator(integrator), float(cfl), max_dt, state, params,
-                  jnp.asarray(t_final, model.dtype))
+    dtype = model.dtype
+    return _track(model, get_integrator(integrator), max_dt is not None, state, params,
+                  jnp.asarray(t_final, dtype), jnp.asarray(cfl, dtype),
+                  jnp.asarray(np.inf if max_dt is None else max_dt, dtype))
 
 
-@partial(jax.jit, static_argnames=("model", "method", "cfl", "max_dt"))
-def _track(model, method, cfl, max_dt, state0, params, t_stop) -> Tracked:
-    """The loop of :func:`track_depth`, compiled once per (model, integrator, CFL, ``max_dt``)."""
+@partial(jax.jit, static_argnames=("model", "method", "capped"))
+def _track(model, method, capped, state0, params, t_stop, cfl, max_dt) -> Tracked:
+    """The loop of :func:`track_depth`, compiled once per model, integrator and whether
+    ``max_dt`` caps the step (the CFL number and ``max_dt`` are arguments)."""
     frozen = model.freeze(params)
+    max_dt = max_dt if capped else None
 
     def body(c: Tracked):
         a = cfl_attempt(model, frozen, c.state, c.t, c.shrink, integrator=method, cfl=cfl,

@@ -46,12 +46,19 @@ def test_second_setup_of_an_identical_problem_does_not_recompile(jitter):
 
 
 def test_track_depth_compiles_once_per_model():
+    """Once per model and integrator: another CFL number, final time or ``max_dt`` value is an
+    argument of the same program."""
     problem = jaxsph.setup("dam-ritter", 80)
     solver.track_depth(problem.model, problem.state0, problem.params, 0.05)
+    solver.track_depth(problem.model, problem.state0, problem.params, 0.05, max_dt=1e-3)
     again = jaxsph.setup("dam-ritter", 80)
     with compile_events() as seen:
         solver.track_depth(again.model, again.state0, again.params, 0.05)
+        slower = solver.track_depth(again.model, again.state0, again.params, 0.04, cfl=0.45)
+        capped = solver.track_depth(again.model, again.state0, again.params, 0.05, max_dt=5e-4)
     assert seen == []
+    assert float(slower.t) == 0.04 and float(capped.t) == 0.05
+    assert int(capped.steps) >= 100  # 0.05 s in steps of at most 5e-4 s
 
 
 @pytest.mark.parametrize("change", [

@@ -55,8 +55,11 @@ def test_a_narrow_kernel_under_jit_and_grad_is_flagged(stoker):
     # an eager gradient raises with the cause; under jit the status comes back with the gradient
     with pytest.raises(jaxsph.JaxsphError, match=r"kernel too narrow \(in the input; later also"):
         jax.grad(lambda w: jnp.sum(final(w).state.h))(narrow)
-    grad, flags = jax.jit(jax.grad(lambda w: (jnp.sum(final(w).state.h), final(w).status.flags),
-                                   has_aux=True))(narrow)
+    def loss_and_flags(w):
+        out = final(w)  # one rollout in the program, not two
+        return jnp.sum(out.state.h), out.status.flags
+
+    grad, flags = jax.jit(jax.grad(loss_and_flags, has_aux=True))(narrow)
     assert int(flags) & st.KERNEL_TOO_NARROW
     assert int(jax.jit(lambda w: final(w).status.flags)(stoker.params.kernel_width)) == 0
 
