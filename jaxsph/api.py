@@ -182,7 +182,9 @@ class Problem:
                 check: bool = True, **options) -> Rollout:
         """Differentiable ``lax.scan`` rollout (see :func:`jaxsph.solver.rollout`).
 
-        Concrete inputs are checked first; ``Rollout.status`` records what went wrong inside
+        Concrete inputs are checked first and run one program compiled per model and options
+        (:func:`jaxsph.solver.compiled_rollout`); traced inputs (inside your ``jit``, ``grad``
+        or ``vmap``) trace the rollout inline. ``Rollout.status`` records what went wrong inside
         the scan, and with ``check=True`` (default) a fatal status raises a
         :class:`JaxsphError` when the result is concrete (not under ``jit``/``grad``, where
         the caller reads ``status`` instead).

@@ -11,6 +11,8 @@
   scans of about ``n_steps^(1/L)`` steps each and rematerialises all but the innermost in the
   backward pass, so reverse-mode memory grows like ``L n_steps^(1/L)`` instead of ``n_steps``
   (Griewank & Walther 2008, ch. 12; ``checkpoint=True`` is ``L = 2``).
+* :func:`compiled_rollout` is :func:`rollout` as one program compiled per model and options,
+  for calls outside ``jit`` (``Problem.rollout`` uses it on concrete inputs).
 * :func:`integrate` is the forward-only driver: a ``lax.while_loop`` to a final time or to a
   steady state, run in chunks of steps so that the host can show progress. Chunks only split
   the loop, so the result does not depend on the chunk size.
