@@ -367,6 +367,7 @@ def compiled_rollout(model: Model, state: State, params: Params, n_steps: int, *
     levels = check_checkpoint(checkpoint)
     check_dt(dt)
     check_max_dt(max_dt)
+    get_integrator(integrator)  # an unknown name is refused here, before any tracing
     dtype = model.dtype
     state, params = as_model_arrays(model, (state, params))
     return _rollout_program(model, state, params, jnp.asarray(0.0 if dt is None else dt, dtype),
