@@ -192,10 +192,11 @@ class Problem:
         state = self.state0 if state is None else state
         params = self.params if params is None else params
         check_state_layout(state, self.model.n, self.model.dtype)
-        if all(is_concrete(v) for v in jax.tree_util.tree_leaves((state, params))):
+        concrete = all(is_concrete(v) for v in jax.tree_util.tree_leaves((state, params)))
+        if concrete:
             self._check_inputs(state, params)
         options = self._checked_step_options(options)
-        concrete = all(is_concrete(v) for v in jax.tree_util.tree_leaves((state, params, options)))
+        concrete &= all(is_concrete(v) for v in jax.tree_util.tree_leaves(options))
         if concrete and set(options) <= COMPILED_ROLLOUT_OPTIONS:
             out = compiled_rollout(self.model, state, params, n_steps, **options)
         else:

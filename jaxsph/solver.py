@@ -343,21 +343,21 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
 
 
 @partial(jax.jit, static_argnames=("model", "n_steps", "integrator", "save_every", "checkpoint",
-                                   "fixed_dt", "capped"))
+                                   "fixed_dt"))
 def _rollout_program(model, state, params, dt, cfl, t0, max_dt, *, n_steps, integrator, save_every,
-                     checkpoint, fixed_dt, capped) -> Rollout:
-    """:func:`rollout` as one compiled program, keyed on the model, the step count and which
-    options are set; ``dt``, ``cfl``, ``t0`` and ``max_dt`` are its arguments."""
+                     checkpoint, fixed_dt) -> Rollout:
+    """:func:`rollout` as one compiled program, keyed on the model, the step count and whether
+    the step is fixed; ``dt``, ``cfl``, ``t0`` and ``max_dt`` (``inf`` for no cap: the minimum
+    with it is exact) are its arguments."""
     return rollout(model, state, params, n_steps, integrator=integrator, dt=dt if fixed_dt else None,
-                   cfl=cfl, save_every=save_every, checkpoint=checkpoint, t0=t0,
-                   max_dt=max_dt if capped else None)
+                   cfl=cfl, save_every=save_every, checkpoint=checkpoint, t0=t0, max_dt=max_dt)
 
 
 def compiled_rollout(model: Model, state: State, params: Params, n_steps: int, *, integrator="euler",
                      dt=None, cfl=0.9, save_every: int = 0, checkpoint=False, t0=0.0,
                      max_dt=None) -> Rollout:
     """:func:`rollout` on concrete inputs, compiled once per model, step count, integrator,
-    ``save_every`` and ``checkpoint`` (and whether ``dt`` and ``max_dt`` are given), so that a
+    ``save_every`` and ``checkpoint`` (and whether ``dt`` is given), so that a
     second call with other values of ``dt``, ``cfl``, ``t0`` or ``max_dt``, another state or
     other parameters reuses the program. Called outside ``jit``, :func:`rollout` itself would
     compile its scan again at every call (JAX caches an eager ``lax.scan`` on the traced body,
@@ -374,7 +374,7 @@ def compiled_rollout(model: Model, state: State, params: Params, n_steps: int, *
                             jnp.asarray(cfl, dtype), jnp.asarray(t0, dtype),
                             jnp.asarray(np.inf if max_dt is None else max_dt, dtype),
                             n_steps=n_steps, integrator=integrator, save_every=save_every,
-                            checkpoint=levels, fixed_dt=dt is not None, capped=max_dt is not None)
+                            checkpoint=levels, fixed_dt=dt is not None)
 
 
 class Tracked(NamedTuple):
@@ -400,20 +400,17 @@ def track_depth(model: Model, state: State, params: Params, t_final, *, integrat
     raise when the run fails: see ``Tracked.status``."""
     check_cfl(cfl)
     check_max_dt(max_dt)
-    max_dt = None if max_dt is None else float(max_dt)
     state, params = as_model_arrays(model, (state, params))
     dtype = model.dtype
-    return _track(model, get_integrator(integrator), max_dt is not None, state, params,
-                  jnp.asarray(t_final, dtype), jnp.asarray(cfl, dtype),
-                  jnp.asarray(np.inf if max_dt is None else max_dt, dtype))
+    return _track(model, get_integrator(integrator), state, params, jnp.asarray(t_final, dtype),
+                  jnp.asarray(cfl, dtype), jnp.asarray(np.inf if max_dt is None else max_dt, dtype))
 
 
-@partial(jax.jit, static_argnames=("model", "method", "capped"))
-def _track(model, method, capped, state0, params, t_stop, cfl, max_dt) -> Tracked:
-    """The loop of :func:`track_depth`, compiled once per model, integrator and whether
-    ``max_dt`` caps the step (the CFL number and ``max_dt`` are arguments)."""
+@partial(jax.jit, static_argnames=("model", "method"))
+def _track(model, method, state0, params, t_stop, cfl, max_dt) -> Tracked:
+    """The loop of :func:`track_depth`, compiled once per model and integrator (the CFL number
+    and ``max_dt``, ``inf`` for no cap, are arguments)."""
     frozen = model.freeze(params)
-    max_dt = max_dt if capped else None
 
     def body(c: Tracked):
         a = cfl_attempt(model, frozen, c.state, c.t, c.shrink, integrator=method, cfl=cfl,
