@@ -26,6 +26,48 @@ if _CACHE != "off":
 
 EPS = float(np.finfo(np.float64).eps)
 
+# Two tiers. The default run (the README's test command, what CI runs) checks every claim on
+# at least one case of each option it names (scheme, integrator, dtype, weight family, kernel,
+# limiter); ``--full`` adds the remaining cases of the larger cross products and the executed
+# notebooks and studies. Compilation dominates the suite (one XLA program per scheme, size,
+# integrator and option), so each extra case costs seconds whether or not it finds anything
+# new. Mark such a case with ``FULL`` (``pytest.param(..., marks=FULL)``); :func:`full_cases`
+# marks all but the chosen ones of a list.
+FULL = pytest.mark.full
+
+
+def pytest_addoption(parser):
+    parser.addoption("--full", action="store_true",
+                     help="also run the cases marked 'full' (the whole cross products, notebooks, studies)")
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "full: a further case of a claim that the default run checks "
+                                       "on other cases; runs with --full")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--full"):
+        return
+    kept = [item for item in items if item.get_closest_marker("full") is None]
+    if len(kept) < len(items):
+        config.hook.pytest_deselected(items=[item for item in items if item.get_closest_marker("full")])
+        items[:] = kept
+
+
+def full_cases(cases, default):
+    """``cases`` (tuples of parameters) as ``pytest.param``s, each outside ``default`` marked
+    :data:`FULL`."""
+    default = set(default)
+    assert default <= set(cases), default - set(cases)
+    return [pytest.param(*c, marks=() if c in default else FULL) for c in cases]
+
+
+def require_full(request, why):
+    """Skip the calling test unless ``--full`` was given (for a case picked inside a test)."""
+    if not request.config.getoption("--full"):
+        pytest.skip(f"runs with --full: {why}")
+
 
 @pytest.fixture(autouse=True, scope="session")
 def _float64():

@@ -8,6 +8,7 @@ import optax
 import pytest
 
 import jaxsph
+from conftest import FULL
 from jaxsph.calibration import fixed_step, gauge_matrix, make_loss
 
 
@@ -128,6 +129,7 @@ def test_gauges_outside_the_particles_are_refused():
         gauge_matrix(np.linspace(0.5, 9.5, 10), [0.1])
 
 
+@FULL  # checkpointed rollouts: tests/test_gradients.py in the default run
 def test_checkpointed_loss_with_saved_frames_equals_the_plain_one(bump_twin):
     """Observation intervals are the outer checkpoint level (a final-state loss keeps every
     level inside its one interval): the same steps in the same order as a plain scan."""

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import share_model
+from conftest import FULL, share_model
 from jaxsph.schemes import SCHEMES
 from jaxsph.solver import track_depth
 
@@ -35,10 +35,11 @@ def test_mass_conserved_with_walls(scheme, jitter):
 
 @pytest.mark.parametrize("scheme", list(SCHEMES))
 @pytest.mark.parametrize("scene", ["dam-ritter", "lake-emerged"])
-@pytest.mark.parametrize("jitter", [0.0, 0.4])
+@pytest.mark.parametrize("jitter", [pytest.param(0.0, marks=FULL), 0.4])
 def test_depth_stays_non_negative_and_finite(scheme, scene, jitter):
     """``min h`` over every step (``track_depth``), not only where ``integrate`` already
-    refuses a negative depth (at the end of its chunks)."""
+    refuses a negative depth (at the end of its chunks). The lattice runs with ``--full``;
+    jittered particles are the harder case."""
     p = jaxsph.setup(scene, 150, scheme=scheme, jitter=jitter, seed=5)
     s, t, steps, h_min = track_depth(p.model, p.state0, p.params, 10.0)[:4]
     assert float(t) == 10.0 and int(steps) > 10

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import EPS, run_steps, share_model
+from conftest import EPS, full_cases, run_steps, share_model
 from test_lake_at_rest import LAKES, run_lakes
 from jaxsph.effects import Term
 from jaxsph.schemes import Tendency
@@ -72,8 +72,10 @@ def test_lake_at_rest_stays_exact_with_manning_friction(jitter):
         np.testing.assert_array_equal(q, 0.0, err_msg=scene)
 
 
-@pytest.mark.parametrize("law", LAWS, ids=lambda e: e.name)
-@pytest.mark.parametrize("integrator", ["euler", "ssprk3"])
+@pytest.mark.parametrize("law, integrator", full_cases(
+    [(law, i) for i in ("euler", "ssprk3") for law in LAWS],
+    [(LAWS[0], "euler"), (LAWS[1], "ssprk3"), (LAWS[2], "euler")]),  # each once; the rest: --full
+    ids=lambda v: getattr(v, "name", v))
 def test_lake_at_rest_stays_exact_with_every_friction_law(law, integrator):
     p = jaxsph.setup(with_effects("lake-emerged", law), 100, jitter=0.4, seed=2)
     h, q, _ = run_steps(p, 2_000, integrator=integrator)
@@ -101,9 +103,15 @@ def uniform_stream(law, n=40, dtype="float64"):
     return jaxsph.setup(scene, n, dtype=dtype)
 
 
-@pytest.mark.parametrize("law", LAWS, ids=lambda e: e.name)
-@pytest.mark.parametrize("integrator", ["euler", "ssprk2", "ssprk3"])
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
+FILM_CASES = [(law, integrator, dtype) for dtype in ("float64", "float32")
+              for integrator in ("euler", "ssprk2", "ssprk3") for law in LAWS]
+#: every law, every integrator and both dtypes at least once (the rest: --full)
+FILM_DEFAULT = [(LAWS[0], "euler", "float64"), (LAWS[1], "ssprk2", "float32"),
+                (LAWS[2], "ssprk3", "float64"), (LAWS[0], "ssprk3", "float32")]
+
+
+@pytest.mark.parametrize("law, integrator, dtype", full_cases(FILM_CASES, FILM_DEFAULT),
+                         ids=lambda v: getattr(v, "name", v))
 def test_friction_on_thin_films_is_finite_and_never_reverses_the_flow(law, integrator, dtype):
     p = uniform_stream(law, dtype=dtype)
     fixed = jax.jit(lambda s, dt: p.rollout(1, state=s, integrator=integrator, dt=dt).state)
@@ -154,8 +162,10 @@ def test_friction_slows_the_dam_break_front():
     assert rough.exact() is None and free.exact() is not None
 
 
-@pytest.mark.parametrize("scheme", ["wb", "hydrostatic", "fv", "poster", "naive"])
-@pytest.mark.parametrize("integrator", ["euler", "ssprk3"])
+@pytest.mark.parametrize("scheme, integrator", full_cases(
+    [(s, i) for i in ("euler", "ssprk3") for s in ("wb", "hydrostatic", "fv", "poster", "naive")],
+    [("wb", "ssprk3"), ("wb", "euler"), ("hydrostatic", "euler"), ("fv", "ssprk3"), ("poster", "euler"),
+     ("naive", "ssprk3")]))  # every scheme; both integrators with wb; the rest: --full
 def test_rain_plane_water_budget_closes(scheme, integrator):
     p = jaxsph.setup("rain-plane", 200, scheme=scheme)
     budget = jaxsph.water_budget(p, 1500, integrator=integrator)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import require_full
 from jaxsph.model import Frozen
 
 N, STEPS, DT = 100, 200, 0.01
@@ -67,7 +68,7 @@ def test_gradient_wrt_topography(problem):
 
 
 @pytest.mark.parametrize("dt", [DT, None], ids=["fixed", "cfl"])
-def test_checkpointed_rollout_gives_the_same_values_and_gradients(problem, dt):
+def test_checkpointed_rollout_gives_the_same_values_and_gradients(problem, dt, request):
     """Nested checkpointing (2 levels; 3 too for wb with a fixed step) recomputes the same steps in the same order: the
     loss is bitwise equal, the topography gradient equal to 1e-12 of its largest entry and the
     kernel-width gradient to 1e-12 of the sum of the magnitudes of its contributions (a sum over
@@ -78,6 +79,8 @@ def test_checkpointed_rollout_gives_the_same_values_and_gradients(problem, dt):
     levels = (True, 3) if (model.scheme.name, dt) == ("wb", DT) else (True,)
     if model.scheme.name == "hydrodynamic" and dt is None:
         pytest.skip("hydrodynamic: fixed step only (its programs take long to compile)")
+    if model.scheme.name == "hydrodynamic":  # checkpointing is the solver's, the same for every scheme
+        require_full(request, "checkpointing the hydrodynamic rollout (wb checks it in the default run)")
     start = jaxsph.State(p.state0.h, jnp.full(N, p.scene.notes["discharge"]))
 
     def loss(params, checkpoint):

@@ -16,7 +16,8 @@ from jaxsph import exact
 from jaxsph.solver import track_depth
 from jaxsph.schemes import (CRITICAL_BAND, CRITICAL_RAMP, _hydrodynamic_pair, fields, has_steady_root,
                             steady_candidates, steady_depth_change)
-from conftest import EPS, run_steps
+from conftest import EPS, full_cases, run_steps
+from test_lake_at_rest import shared_lakes
 
 G = 9.81
 
@@ -135,7 +136,7 @@ def test_kernel_gradients_on_jittered_particles_do_not_keep_it():
     assert np.max(np.abs(np.asarray(final.h) - h)) > 1e-3
 
 
-@pytest.mark.parametrize("n, jitter", [(50, 0.0), (100, 0.0), (100, 0.3)])
+@pytest.mark.parametrize("n, jitter", full_cases([(50, 0.0), (100, 0.0), (100, 0.3)], [(50, 0.0), (100, 0.3)]))
 def test_subcritical_steady_state_reached_from_the_lake_at_rest(n, jitter):
     r = jaxsph.simulate("bump-subcritical", n, scheme="hydrodynamic", jitter=jitter, seed=1,
                         steady_tol=1e-12)
@@ -189,10 +190,11 @@ def test_dam_breaks_as_accurate_as_hydrostatic(scene):
     assert abs(float(np.sum(hydro.w * hydro.h)) - m0) <= 1e-12 * m0
 
 
-@pytest.mark.parametrize("scene", ["lake-immersed", "lake-emerged", "lake-step"])
 @pytest.mark.parametrize("jitter", [0.0, 0.4])
-def test_lake_at_rest_is_exact(scene, jitter):
-    p = jaxsph.setup(scene, 100, scheme="hydrodynamic", jitter=jitter, seed=1)
-    h, q, _ = run_steps(p, 10_000)
-    np.testing.assert_array_equal(h, np.asarray(p.state0.h))
-    np.testing.assert_array_equal(q, 0.0)
+def test_lake_at_rest_is_exact(jitter):
+    """The three lakes on one particle set: one model, so one compiled rollout
+    (:func:`conftest.share_model`)."""
+    for scene, p in shared_lakes(100, scheme="hydrodynamic", jitter=jitter, seed=1).items():
+        h, q, _ = run_steps(p, 10_000)
+        np.testing.assert_array_equal(h, np.asarray(p.state0.h), err_msg=scene)
+        np.testing.assert_array_equal(q, 0.0, err_msg=scene)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import run_steps, share_model
+from conftest import full_cases, run_steps, share_model
 
 LAKES = ["lake-immersed", "lake-emerged", "lake-step"]
 STEPS = 10_000
@@ -84,8 +84,9 @@ def test_hydrostatic_baselines_are_exact_too(scheme, jitter):
     assert_exactly_at_rest(p, h, q)
 
 
-@pytest.mark.parametrize("integrator", ["ssprk2", "ssprk3"])
-@pytest.mark.parametrize("kernel", ["wendland-c4", "cubic-spline"])
+@pytest.mark.parametrize("integrator, kernel", full_cases(
+    [(i, k) for i in ("ssprk2", "ssprk3") for k in ("wendland-c4", "cubic-spline")],
+    [("ssprk2", "wendland-c4"), ("ssprk3", "cubic-spline")]))  # each once; the rest: --full
 def test_wb_exact_with_runge_kutta_and_other_kernels(integrator, kernel):
     p = jaxsph.setup("lake-emerged", N, scheme="wb", jitter=0.4, kernel=kernel, ratio=1.7)
     h, q, _ = run_steps(p, 500, integrator=integrator)

@@ -16,6 +16,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from conftest import FULL  # noqa: E402
+
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 SMALL = {"JAXSPH_NOTEBOOK_N": "60", "JAXSPH_NOTEBOOK_ITERATIONS": "10", "JAXSPH_NOTEBOOK_REPEATS": "1"}
 
@@ -72,6 +74,7 @@ def test_quickstart(monkeypatch):
     assert not np.array_equal(smooth.h, rough.h)
 
 
+@FULL  # the calibration API runs in tests/test_calibration.py
 def test_calibration(monkeypatch):
     # 40 particles and 100 twin iterations keep the run short (compilation takes most of it)
     monkeypatch.setitem(SMALL, "JAXSPH_NOTEBOOK_N", "40")
@@ -103,6 +106,7 @@ def test_calibration(monkeypatch):
     assert not np.allclose(h[0], h[-1])
 
 
+@FULL  # the study itself runs in tests/test_accuracy_cost.py
 def test_accuracy_cost(monkeypatch):
     # every (scene, method, N) compiles its own programs; the study itself is tested on more
     # scenes in tests/test_accuracy_cost.py, so the notebook runs on the smooth simple wave only

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import share_model
+from conftest import FULL, share_model
 from jaxsph.solver import track_depth
 
 SCHEMES = ["wb", "poster", "naive", "hydrostatic", "fv", "hydrodynamic"]
@@ -79,6 +79,12 @@ def min_depth(scene, scheme, integrator, cfl, t_final=T_FINAL, n=N):
 DAMS = ("beach", "square")
 
 
+#: the default run's integrator per scheme (each multi-stage integrator for three schemes, SSP-RK3
+#: for poster, whose failures it showed); the other one runs with ``--full``
+DEFAULT_INTEGRATOR = {"wb": "ssprk3", "poster": "ssprk3", "naive": "ssprk2", "hydrostatic": "ssprk2",
+                      "fv": "ssprk3", "hydrodynamic": "ssprk2"}
+
+
 def _cases():
     """Every scheme with the multi-stage integrators (Euler's positivity is covered for every
     scheme by tests/test_conservation.py and tests/test_properties.py), each on the beach and the
@@ -88,6 +94,8 @@ def _cases():
         for integrator in ("ssprk2", "ssprk3"):
             marks = ([pytest.mark.xfail(strict=True, reason="poster + ssprk3 at fronts over topography: open")]
                      if any((scene, scheme, integrator) in OPEN for scene in DAMS) else [])
+            if DEFAULT_INTEGRATOR[scheme] != integrator:
+                marks.append(FULL)
             yield pytest.param(scheme, integrator, marks=marks)
 
 

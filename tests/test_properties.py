@@ -32,7 +32,7 @@ from hypothesis import strategies as st
 
 import jaxsph
 from jaxsph.solver import cfl_attempt
-from conftest import EPS
+from conftest import EPS, FULL
 from jaxsph.model import Params, State, make_model
 from jaxsph.scenes import exact_rest_depth
 
@@ -248,8 +248,15 @@ def _key(case):
     return case[:2] if case[2] == "own" else case
 
 
-CASES = [pytest.param(*c, marks=pytest.mark.xfail(strict=True, reason=KNOWN_FAILURES[_key(c)])
-                      if _key(c) in KNOWN_FAILURES else ()) for c in CASES]
+def _default_run(case):
+    """SSP-RK2 runs in the default run for poster and fv (the schemes whose counterexamples were
+    found with it), for the others with ``--full``: its stages are a subset of SSP-RK3's form."""
+    scheme, integrator, _ = case
+    return integrator != "ssprk2" or scheme in ("poster", "fv")
+
+
+CASES = [pytest.param(*c, marks=[pytest.mark.xfail(strict=True, reason=KNOWN_FAILURES[_key(c)])]
+                      if _key(c) in KNOWN_FAILURES else [] if _default_run(c) else [FULL]) for c in CASES]
 
 
 @pytest.mark.parametrize("scheme, integrator, weights", CASES)

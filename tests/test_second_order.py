@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import FULL, full_cases
 from test_lake_at_rest import assert_exactly_at_rest, lake_errors, run_lakes, shared_lakes
 
 
@@ -23,7 +24,7 @@ def order(scene, scheme, limiter, sizes, integrator="ssprk3", t_final=None):
     return float(np.log(errors[0] / errors[1]) / np.log(sizes[1] / sizes[0])), errors
 
 
-@pytest.mark.parametrize("scheme, limiter, sizes", [("hydrostatic", "vanalbada", (100, 200)),
+@pytest.mark.parametrize("scheme, limiter, sizes", [pytest.param("hydrostatic", "vanalbada", (100, 200), marks=FULL),
                                                     ("fv", "minmod", (100, 200)),
                                                     ("wb", "minmod", (100, 200))])
 def test_second_order_on_the_subcritical_bump(scheme, limiter, sizes):
@@ -37,7 +38,7 @@ def test_second_order_on_the_subcritical_bump(scheme, limiter, sizes):
     assert errors[1] < first / 5  # and far more accurate than first order at the same N
 
 
-@pytest.mark.parametrize("scheme, limiter", [("wb", "vanalbada"), ("hydrostatic", "minmod")])
+@pytest.mark.parametrize("scheme, limiter", [("wb", "vanalbada"), pytest.param("hydrostatic", "minmod", marks=FULL)])
 def test_second_order_on_the_smooth_simple_wave(scheme, limiter):
     observed, errors = order("simple-wave", scheme, limiter, (100, 200), integrator="ssprk3")
     assert observed >= 1.5, (observed, errors)
@@ -63,8 +64,9 @@ def test_simple_wave_reference_solves_the_equations():
     assert fine < coarse / 3.5 and fine < 1e-4
 
 
-@pytest.mark.parametrize("scheme", ["wb", "hydrostatic", "fv"])
-@pytest.mark.parametrize("limiter", ["minmod", "vanalbada"])
+@pytest.mark.parametrize("scheme, limiter", full_cases(
+    [(s, lim) for s in ("wb", "hydrostatic", "fv") for lim in ("minmod", "vanalbada")],
+    [("wb", "minmod"), ("hydrostatic", "vanalbada"), ("fv", "minmod")]))  # each once; the rest: --full
 def test_no_new_oscillations_in_the_dam_break(scheme, limiter):
     first = jaxsph.simulate("dam-stoker", 200, scheme=scheme, integrator="ssprk2")
     second = jaxsph.simulate("dam-stoker", 200, scheme=scheme, integrator="ssprk2", order=2, limiter=limiter)
@@ -116,9 +118,14 @@ def test_no_overshoot_at_the_hydraulic_jump(scheme):
         assert len(turning_points(r.h, 1e-9)) <= len(turning_points(first.h, 1e-9))
 
 
-@pytest.mark.parametrize("scheme", ["wb", "hydrostatic", "fv"])
-@pytest.mark.parametrize("limiter", ["minmod", "vanalbada"])
-@pytest.mark.parametrize("jitter", [0.0, 0.4])
+LAKE_CASES = [(s, lim, j) for s in ("wb", "hydrostatic", "fv") for lim in ("minmod", "vanalbada")
+              for j in (0.0, 0.4)]
+#: each scheme, limiter and layout at least once (the rest: --full)
+LAKE_DEFAULT = [("wb", "minmod", 0.4), ("hydrostatic", "vanalbada", 0.4), ("fv", "minmod", 0.0),
+                ("wb", "vanalbada", 0.0)]
+
+
+@pytest.mark.parametrize("scheme, limiter, jitter", full_cases(LAKE_CASES, LAKE_DEFAULT))
 def test_lake_at_rest_exact_at_second_order(scheme, limiter, jitter):
     problems = shared_lakes(80, scheme=scheme, jitter=jitter, seed=2, order=2, limiter=limiter)
     for scene, (h, q) in run_lakes(problems, 500, integrator="ssprk3").items():

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import EPS, run_steps
+from conftest import EPS, full_cases, run_steps
 from jaxsph import neighbours
 from jaxsph._errors import JaxsphError
 from jaxsph.boundaries import Periodic, Wall
@@ -36,8 +36,9 @@ def relative_zeroth_moment(op):
     return np.abs(np.asarray(zeroth_moment(op))) / np.asarray(abs_pair_sum(op, ones))
 
 
-@pytest.mark.parametrize("kernel", list(KERNELS))
-@pytest.mark.parametrize("jitter", [0.0, 0.3, 0.45])
+@pytest.mark.parametrize("kernel, jitter", full_cases(
+    [(k, j) for k in KERNELS for j in (0.0, 0.3, 0.45)],
+    [(k, j) for k, j in zip(KERNELS, (0.0, 0.3, 0.45))]))  # each kernel and jitter once; the rest: --full
 def test_fvpm_zeroth_moment_vanishes(kernel, jitter):
     parts = jittered(120, (0.0, 3.0), jitter, seed=3)
     _, op = fvpm_operator(parts, kernel)
@@ -219,8 +220,12 @@ def test_wb_does_not_converge_on_jittered_particles_with_kernel_gradients(jitter
     assert e["sph", 200] > e["sph", 100] > 10 * e["fvpm", 100]
 
 
-@pytest.mark.parametrize("scheme", list(SCHEMES))
-@pytest.mark.parametrize("weights", list(WEIGHTS))
+#: wb with every family, every other scheme with one (the rest: --full)
+FAMILY_DEFAULT = [("wb", "sph"), ("wb", "fv"), ("wb", "fvpm"), ("poster", "fv"), ("naive", "fvpm"),
+                  ("hydrostatic", "sph"), ("fv", "fvpm"), ("hydrodynamic", "fv")]
+
+
+@pytest.mark.parametrize("scheme, weights", full_cases([(s, w) for s in SCHEMES for w in WEIGHTS], FAMILY_DEFAULT))
 def test_every_scheme_runs_with_every_family(scheme, weights):
     """A dry dam break on jittered particles: finite, non-negative, mass to round-off."""
     p = jaxsph.setup("dam-ritter", 80, scheme=scheme, weights=weights, jitter=0.3, seed=1)
@@ -231,8 +236,9 @@ def test_every_scheme_runs_with_every_family(scheme, weights):
     assert abs(float(np.sum(p.w * h)) - m0) <= 1e-13 * m0
 
 
-@pytest.mark.parametrize("scheme", ["wb", "hydrostatic", "hydrodynamic"])
-@pytest.mark.parametrize("weights", list(WEIGHTS))
+@pytest.mark.parametrize("scheme, weights", full_cases(
+    [(s, w) for s in ("wb", "hydrostatic", "hydrodynamic") for w in WEIGHTS],
+    [("wb", "sph"), ("wb", "fv"), ("wb", "fvpm"), ("hydrostatic", "fvpm"), ("hydrodynamic", "fv")]))
 def test_balanced_schemes_stay_exact_with_every_family(scheme, weights):
     p = jaxsph.setup("lake-emerged", 80, scheme=scheme, weights=weights, jitter=0.4, seed=2)
     h, q, _ = run_steps(p, 1000)
