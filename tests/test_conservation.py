@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import FULL, share_model
+from conftest import FULL, full_cases, share_model
 from jaxsph.schemes import SCHEMES
 from jaxsph.solver import track_depth
 
@@ -20,7 +20,7 @@ def mass(result):
 
 
 @pytest.mark.parametrize("scheme", list(SCHEMES))
-@pytest.mark.parametrize("jitter", [0.0, 0.3])
+@pytest.mark.parametrize("jitter", [pytest.param(0.0, marks=FULL), 0.3])  # the lattice: --full
 def test_mass_conserved_with_walls(scheme, jitter):
     """Both dam breaks on one particle set share a model, so one compiled driver."""
     problems = share_model({scene: jaxsph.setup(scene, 200, scheme=scheme, jitter=jitter, seed=4)
@@ -33,13 +33,17 @@ def test_mass_conserved_with_walls(scheme, jitter):
         assert abs(mass(r) - m0) <= 1e-12 * m0, scene
 
 
-@pytest.mark.parametrize("scheme", list(SCHEMES))
-@pytest.mark.parametrize("scene", ["dam-ritter", "lake-emerged"])
-@pytest.mark.parametrize("jitter", [pytest.param(0.0, marks=FULL), 0.4])
+DEPTH_CASES = [(s, scene, j) for s in SCHEMES for scene in ("dam-ritter", "lake-emerged") for j in (0.0, 0.4)]
+#: every scheme on jittered particles, the scenes taken in turn (the rest: --full)
+DEPTH_DEFAULT = [(s, ("dam-ritter", "lake-emerged")[i % 2], 0.4) for i, s in enumerate(SCHEMES)]
+
+
+@pytest.mark.parametrize("scheme, scene, jitter", full_cases(DEPTH_CASES, DEPTH_DEFAULT))
 def test_depth_stays_non_negative_and_finite(scheme, scene, jitter):
     """``min h`` over every step (``track_depth``), not only where ``integrate`` already
-    refuses a negative depth (at the end of its chunks). The lattice runs with ``--full``;
-    jittered particles are the harder case."""
+    refuses a negative depth (at the end of its chunks). By default every scheme on jittered
+    particles (the harder case) in one of the two scenes; both scenes and the lattice with
+    ``--full``."""
     p = jaxsph.setup(scene, 150, scheme=scheme, jitter=jitter, seed=5)
     s, t, steps, h_min = track_depth(p.model, p.state0, p.params, 10.0)[:4]
     assert float(t) == 10.0 and int(steps) > 10

@@ -16,7 +16,7 @@ from jaxsph import exact
 from jaxsph.solver import track_depth
 from jaxsph.schemes import (CRITICAL_BAND, CRITICAL_RAMP, _hydrodynamic_pair, fields, has_steady_root,
                             steady_candidates, steady_depth_change)
-from conftest import EPS, full_cases, run_steps
+from conftest import EPS, FULL, full_cases, run_steps
 from test_lake_at_rest import shared_lakes
 
 G = 9.81
@@ -86,7 +86,7 @@ def test_cfl_speed_grows_where_the_reconstruction_deepens_the_water(q, deeper):
 # --- moving steady states ----------------------------------------------------------------------
 
 @pytest.mark.parametrize("scene", ["bump-subcritical", "bump-supercritical"])
-@pytest.mark.parametrize("jitter", [0.0, 0.3])
+@pytest.mark.parametrize("jitter", [pytest.param(0.0, marks=FULL), 0.3])  # the lattice: --full
 def test_exact_steady_state_is_preserved(scene, jitter):
     """Started from the exact solution at the particles, 10 000 steps stay within 1e-12
     (lattice with kernel gradients; 30 % jitter with the default, zeroth-moment-consistent fvpm

@@ -1,4 +1,5 @@
-"""Positivity of every scheme and integrator at wet/dry fronts over topography (issue 8).
+"""Positivity of every scheme and integrator at wet/dry fronts over topography (issue 8): by
+default each scheme with one of the two multi-stage integrators, with ``--full`` with both.
 
 SSP-RK2/RK3 are convex combinations of Euler steps taken with the step chosen at the first
 stage, so they keep ``h >= 0`` only if every stage obeys the CFL condition under that step. At a

@@ -6,7 +6,8 @@
   dry stays dry), for random topographies (smooth sums of bumps, piecewise-constant steps,
   both; partly emerged where the level lies below the highest bed) and random kernel widths.
 * Positivity: one step under the CFL rule keeps ``h >= 0`` from random admissible states (exact
-  zeros, films of 1e-12 to 1e-6 m, bounded velocities) for every scheme and integrator.
+  zeros, films of 1e-12 to 1e-6 m, bounded velocities) for every scheme and integrator
+  (SSP-RK2 by default for poster and fv, for the other schemes with ``--full``).
 * Mass: with walls at both ends ``sum_i w_i h_i`` changes by round-off only over several steps.
 
 The shrunk counterexamples of failures found (and mended) are kept as explicit examples; see
