@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import FULL
 from jaxsph import exact
 from jaxsph.cli import main
 from jaxsph.solver import track_depth
@@ -79,8 +78,7 @@ def test_thacker_formula_solves_the_shallow_water_equations():
         assert np.max(np.abs(mass[wet])) < 1e-8 and np.max(np.abs(momentum[wet])) < 1e-7
 
 
-@pytest.mark.parametrize("scheme", [s if s in ("wb", "hydrostatic", "poster") else pytest.param(s, marks=FULL)
-                                    for s in jaxsph.SCHEMES])  # the others: --full
+@pytest.mark.parametrize("scheme", list(jaxsph.SCHEMES))
 def test_thacker_keeps_mass_and_positivity_over_five_periods(scheme):
     p = jaxsph.setup("thacker", 400, scheme=scheme)
     s, t, steps, h_min = track_depth(p.model, p.state0, p.params, 5 * p.scene.t_final)[:4]

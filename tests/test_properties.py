@@ -256,8 +256,9 @@ def _default_run(case):
     return integrator != "ssprk2" or scheme in ("poster", "fv")
 
 
-CASES = [pytest.param(*c, marks=[pytest.mark.xfail(strict=True, reason=KNOWN_FAILURES[_key(c)])]
-                      if _key(c) in KNOWN_FAILURES else [] if _default_run(c) else [FULL]) for c in CASES]
+CASES = [pytest.param(*c, marks=([pytest.mark.xfail(strict=True, reason=KNOWN_FAILURES[_key(c)])]
+                                 if _key(c) in KNOWN_FAILURES else []) + ([] if _default_run(c) else [FULL]))
+         for c in CASES]
 
 
 @pytest.mark.parametrize("scheme, integrator, weights", CASES)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import FULL, full_cases
+from conftest import full_cases
 from test_lake_at_rest import assert_exactly_at_rest, lake_errors, run_lakes, shared_lakes
 
 
@@ -24,7 +24,7 @@ def order(scene, scheme, limiter, sizes, integrator="ssprk3", t_final=None):
     return float(np.log(errors[0] / errors[1]) / np.log(sizes[1] / sizes[0])), errors
 
 
-@pytest.mark.parametrize("scheme, limiter, sizes", [pytest.param("hydrostatic", "vanalbada", (100, 200), marks=FULL),
+@pytest.mark.parametrize("scheme, limiter, sizes", [("hydrostatic", "vanalbada", (100, 200)),
                                                     ("fv", "minmod", (100, 200)),
                                                     ("wb", "minmod", (100, 200))])
 def test_second_order_on_the_subcritical_bump(scheme, limiter, sizes):
@@ -38,7 +38,7 @@ def test_second_order_on_the_subcritical_bump(scheme, limiter, sizes):
     assert errors[1] < first / 5  # and far more accurate than first order at the same N
 
 
-@pytest.mark.parametrize("scheme, limiter", [("wb", "vanalbada"), pytest.param("hydrostatic", "minmod", marks=FULL)])
+@pytest.mark.parametrize("scheme, limiter", [("wb", "vanalbada"), ("hydrostatic", "minmod")])
 def test_second_order_on_the_smooth_simple_wave(scheme, limiter):
     observed, errors = order("simple-wave", scheme, limiter, (100, 200), integrator="ssprk3")
     assert observed >= 1.5, (observed, errors)
