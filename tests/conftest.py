@@ -49,10 +49,10 @@ def pytest_configure(config):
 def pytest_collection_modifyitems(config, items):
     if config.getoption("--full"):
         return
-    kept = [item for item in items if item.get_closest_marker("full") is None]
-    if len(kept) < len(items):
-        config.hook.pytest_deselected(items=[item for item in items if item.get_closest_marker("full")])
-        items[:] = kept
+    full = {id(item) for item in items if item.get_closest_marker("full") is not None}
+    if full:
+        config.hook.pytest_deselected(items=[item for item in items if id(item) in full])
+        items[:] = [item for item in items if id(item) not in full]
 
 
 def full_cases(cases, default):

@@ -250,8 +250,9 @@ def _key(case):
 
 
 def _default_run(case):
-    """SSP-RK2 runs in the default run for poster and fv (the schemes whose counterexamples were
-    found with it), for the others with ``--full``: its stages are a subset of SSP-RK3's form."""
+    """SSP-RK2 runs in the default run for poster and fv (the schemes whose counterexamples above
+    came from the multi-stage integrators), for the others with ``--full`` (CI time; Euler and
+    SSP-RK3 run for every scheme by default)."""
     scheme, integrator, _ = case
     return integrator != "ssprk2" or scheme in ("poster", "fv")
 
