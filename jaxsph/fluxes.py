@@ -24,18 +24,20 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ._errors import JaxsphError
+from ._minmax import maximum, minimum
 
 
 def wave_speeds(u_l, c_l, u_r, c_r):
-    """Davis bounds clipped to include zero: ``(s_L, s_R)`` with ``s_L <= 0 <= s_R``."""
-    s_l = jnp.minimum(jnp.minimum(u_l - c_l, u_r - c_r), 0.0)
-    s_r = jnp.maximum(jnp.maximum(u_l + c_l, u_r + c_r), 0.0)
+    """Davis bounds clipped to include zero: ``(s_L, s_R)`` with ``s_L <= 0 <= s_R`` (minima and
+    maxima as selects, :mod:`jaxsph._minmax`)."""
+    s_l = minimum(minimum(u_l - c_l, u_r - c_r), 0.0)
+    s_r = maximum(maximum(u_l + c_l, u_r + c_r), 0.0)
     return s_l, s_r
 
 
 def max_speed(s_l, s_r):
     """``lambda = max(|s_L|, |s_R|)``: the pair's fastest signal (used by the CFL rule)."""
-    return jnp.maximum(-s_l, s_r)
+    return maximum(-s_l, s_r)
 
 
 def hll(phi_l, phi_r, f_l, f_r, s_l, s_r):

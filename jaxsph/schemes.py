@@ -91,6 +91,7 @@ import jax
 import jax.numpy as jnp
 
 from ._errors import JaxsphError
+from ._minmax import maximum, minimum
 from ._stored import anywhere, stored_then
 from .fluxes import hll, max_speed, wave_speeds
 from .operators import PairOperator, abs_pair_sum, pair_sum
@@ -239,7 +240,7 @@ def _local_frame(L: Fields, R: Fields):
     """Pair-local datum ``Z_ref = min(Z_L, Z_R)``: ``H' = H - Z_ref`` (from ``H``, so equal free
     surfaces stay bitwise equal) and ``X' = h / H'`` (0 where ``H' = 0``; ``1 +- eps`` for the
     lower particle, left unclipped so that its gradient is not cut)."""
-    z_ref = jnp.minimum(L.Z, R.Z)
+    z_ref = minimum(L.Z, R.Z)
     return [_frame_at(F, z_ref) for F in (L, R)]
 
 
@@ -258,8 +259,8 @@ class PairInputs(NamedTuple):
     s_r: jnp.ndarray
 
 
-def _pair_terms(pair: PairInputs, g, flux):
-    """Mass flux and the momentum terms ``F^mom - P_L`` and ``F^mom - P_R`` of a pair, and its speed.
+def _pair_fluxes(pair: PairInputs, g, flux):
+    """Mass flux ``F^h``, the momentum term ``F^mom - P_L`` and ``dp = P_R - P_L`` of a pair.
 
     HLL and Rusanov are linear in ``(f_L, f_R)`` with ``F(c, c) = c``, so
     ``F(f) - P_L = F(f - P_L)`` and ``F(f) - P_R = F(f - P_L) - (P_R - P_L)``. With
@@ -268,14 +269,21 @@ def _pair_terms(pair: PairInputs, g, flux):
     dp = 0.5 * g * (pair.p_r - pair.p_l) * (pair.p_r + pair.p_l)
     mass, mom_l = flux(pair.phi_l, pair.phi_r, (pair.phi_l[1], pair.a_l),
                        (pair.phi_r[1], pair.a_r + dp), pair.s_l, pair.s_r)
+    return mass, mom_l, dp
+
+
+def _pair_terms(pair: PairInputs, g, flux):
+    """Mass flux and the momentum terms ``F^mom - P_L`` and ``F^mom - P_R`` of a pair, and its
+    speed (:func:`_pair_fluxes`)."""
+    mass, mom_l, dp = _pair_fluxes(pair, g, flux)
     return mass, mom_l, mom_l - dp, max_speed(pair.s_l, pair.s_r)
 
 
 def _hydrostatic_inputs(L: Fields, R: Fields, g) -> PairInputs:
     """Hydrostatic reconstruction at ``Z* = max(Z_L, Z_R)``: ``h* = max(0, H - Z*)``, velocity kept."""
-    z_star = jnp.maximum(L.Z, R.Z)
-    h_l = jnp.maximum(L.H - z_star, 0.0)
-    h_r = jnp.maximum(R.H - z_star, 0.0)
+    z_star = maximum(L.Z, R.Z)
+    h_l = maximum(L.H - z_star, 0.0)
+    h_r = maximum(R.H - z_star, 0.0)
     s_l, s_r = wave_speeds(L.u, _safe_sqrt(g * h_l), R.u, _safe_sqrt(g * h_r))
     q_l, q_r = h_l * L.u, h_r * R.u
     return PairInputs((h_l, q_l), (h_r, q_r), q_l * L.u, q_r * R.u, h_l, h_r, s_l, s_r)
@@ -305,36 +313,90 @@ def wb(f: Fields, op: PairOperator, g, flux, pairs=None, custom_adjoint=True) ->
                         partial(_wb_sums, False, g, flux), f, op, pairs, film)
 
 
+class _WbRow(NamedTuple):
+    """One stencil row of ``wb``'s pair quantities, stored before :func:`_wb_row_terms` and the
+    pair sums read them (:func:`_wb_sums`). ``extra_l``/``extra_r``: the pressure changes of a
+    reconstruction (``None`` at first order); ``shore``: ``None`` where no pair is a shoreline pair;
+    ``speed``: ``None`` where it is taken from the particles' speeds (:func:`_wb_sums`)."""
+
+    mass_flux: jnp.ndarray
+    mom_l: jnp.ndarray
+    dp: jnp.ndarray
+    x_l: jnp.ndarray
+    x_r: jnp.ndarray
+    speed: jnp.ndarray | None
+    shore: jnp.ndarray | None
+    extra_l: jnp.ndarray | None
+    extra_r: jnp.ndarray | None
+
+
+def _wb_row_terms(row: _WbRow):
+    """The pair terms ``(X F^h, X (F^mom - P_L), X (F^mom - P_R), lambda)`` of one row, ``X``
+    upwind in ``F^h`` (1 on shoreline pairs)."""
+    x = upwind(row.mass_flux, row.x_l, row.x_r)
+    if row.shore is not None:
+        x = jnp.where(row.shore, 1.0, x)
+    t_l, t_r = row.mom_l, row.mom_l - row.dp
+    if row.extra_l is not None:  # F - P(H'_i) = (F - P(H'_i,ij)) + (P(H'_i,ij) - P(H'_i))
+        t_l, t_r = t_l + row.extra_l, t_r + row.extra_r
+    return x * row.mass_flux, x * t_l, x * t_r, row.speed
+
+
 def _wb_sums(shoreline: bool, g, flux, f: Fields, op: PairOperator, pairs, film) -> Tendency:
     """:func:`wb`'s pair terms and sums; ``shoreline=False``: no pair is a shoreline pair (the
-    mask is then a constant, so XLA folds its selects and drops the hydrostatic branch)."""
-    calm = _calm(f, film)
-    mass, mom_l, mom_r, lam = [], [], [], []
+    hydrostatic branch is left out, and films need no calm replacement: there are none).
+
+    What is stored for the sums (:mod:`jaxsph._stored`) is each row's fluxes, ``dp``, upwind
+    candidates and speed, not the four pair terms: XLA's CPU backend computes each stored array
+    in its own loop, so storing the pair terms computed the flux again for each of them (three
+    times per row). The few products that make the pair terms from these are fused into the sums.
+
+    At first order without shoreline pairs the CFL speed of a pair is
+    ``max(-s_L, s_R) = max(|u_L| + c_L, |u_R| + c_R)`` (the same number: ``c >= 0``, and negating a
+    difference is exact), so the sums read the particles' ``u`` and ``c`` instead of a stored
+    speed per pair. ``|u| + c`` is taken as ``max(u + c, c - u)``, whose derivative at ``u = 0``
+    is 0 as that of ``max(-s_L, s_R)`` is (``jnp.abs`` would give 1 there)."""
+    calm = _calm(f, film) if shoreline else f
+    particle_speed = (f.u, f.c) if not shoreline and pairs is None else None
     rows = _rows(f, op.offsets, op.n)
     m = op.n + op.offsets
     films = [(film[:m], film[k : k + m]) for k in range(1, op.offsets + 1)]
+    stored = []
     for (L, R), (L_wet, R_wet), rec, sides in zip(rows, _rows(calm, op.offsets, op.n),
                                                   pairs or [None] * len(rows), films):
-        shore = (jnp.minimum(L.h, R.h) <= FILM_DEPTH) if shoreline else jnp.zeros(L.h.shape, bool)
         Lp, Rp = _local_frame(L_wet, R_wet)
         if rec is None:
             Lr, Rr = Lp, Rp
         else:  # the reconstructed states in the same frame (films: calm, unused)
-            z_ref = jnp.minimum(L.Z, R.Z)
+            z_ref = minimum(L.Z, R.Z)
             Lr, Rr = (_frame_at(_calm(state, side), z_ref) for state, side in
                       ((rec.left, sides[0]), (rec.right, sides[1])))
-        wet, dry = _flat_inputs(Lr, Rr), _hydrostatic_inputs(L, R, g)
-        pair = jax.tree_util.tree_map(lambda d, w: jnp.where(shore, d, w), dry, wet)
-        f_h, t_l, t_r, speed = _pair_terms(pair, g, flux)
-        if rec is not None:  # F - P(H'_i) = (F - P(H'_i,ij)) + (P(H'_i,ij) - P(H'_i))
-            t_l = t_l + jnp.where(shore, 0.0, _pressure_change(Lr.H, Lp.H, g))
-            t_r = t_r + jnp.where(shore, 0.0, _pressure_change(Rr.H, Rp.H, g))
-        x = jnp.where(shore, 1.0, upwind(f_h, Lr.X, Rr.X))
-        mass.append(x * f_h)
-        mom_l.append(x * t_l)
-        mom_r.append(x * t_r)
-        lam.append(speed)
-    return stored_then(_conservative_sums(op), (mass, mom_l, mom_r, lam), f.h)
+        pair = _flat_inputs(Lr, Rr)
+        shore = None
+        if shoreline:
+            shore = minimum(L.h, R.h) <= FILM_DEPTH
+            pair = jax.tree_util.tree_map(lambda d, w: jnp.where(shore, d, w),
+                                          _hydrostatic_inputs(L, R, g), pair)
+        f_h, t_l, dp = _pair_fluxes(pair, g, flux)
+        extra_l = extra_r = None
+        if rec is not None:
+            extra_l, extra_r = (_pressure_change(new.H, old.H, g) for new, old in ((Lr, Lp), (Rr, Rp)))
+            if shore is not None:
+                extra_l, extra_r = (jnp.where(shore, 0.0, e) for e in (extra_l, extra_r))
+        speed = max_speed(pair.s_l, pair.s_r) if particle_speed is None else None
+        stored.append(_WbRow(f_h, t_l, dp, Lr.X, Rr.X, speed, shore, extra_l, extra_r))
+
+    def sums(operands):
+        rows_, u_and_c = operands
+        if u_and_c is not None:  # |u| + c, as max(u + c, c - u) for JAX's tie rule at u = 0
+            u, c = u_and_c
+            speeds = maximum(u + c, c - u)
+            rows_ = [row._replace(speed=maximum(speeds[:m], speeds[k : k + m]))
+                     for k, row in enumerate(rows_, start=1)]
+        terms = [_wb_row_terms(row) for row in rows_]
+        return _conservative_sums(op)(tuple(list(t) for t in zip(*terms)))
+
+    return stored_then(sums, (stored, particle_speed), f.h)
 
 
 def _pressure_change(p_new, p_old, g):
