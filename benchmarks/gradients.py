@@ -51,7 +51,7 @@ def measure(n: int, steps: int, levels: int, scheme: str, cores: str) -> dict:
         out = p.rollout(steps, state=start, params=params, dt=dt, checkpoint=levels, check=False)
         return jnp.sum(w * out.state.h ** 2)
 
-    forward, gradient = jax.jit(loss), jax.jit(jax.grad(loss))
+    forward, gradient = (jax.jit(f, compiler_options=jaxsph.COMPILER_OPTIONS) for f in (loss, jax.grad(loss)))
 
     def timed(fn):
         t0 = time.perf_counter()

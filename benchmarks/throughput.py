@@ -84,7 +84,8 @@ def child(spec: dict) -> dict:
         def run():
             return problem.ensemble(steps, states, dt=dt, cfl=0.9, check=False, devices=devices).state
     else:
-        rollout = jax.jit(lambda s, p: problem.rollout(steps, s, p, cfl=0.9, check=False).state)
+        rollout = jax.jit(lambda s, p: problem.rollout(steps, s, p, cfl=0.9, check=False).state,
+                          compiler_options=jaxsph.COMPILER_OPTIONS)  # as jaxsph compiles its own
 
         def run():
             return rollout(problem.state0, problem.params)

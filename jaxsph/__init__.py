@@ -9,6 +9,7 @@ problem requested while x64 is off is refused, not silently run in float32.
 """
 
 from . import status
+from ._compile import COMPILER_OPTIONS
 from ._errors import JaxsphError
 from .accuracy_cost import accuracy_cost_study
 from .api import Problem, Result, check_params, check_state, run, setup, simulate
@@ -35,7 +36,7 @@ from .weights import WEIGHTS, FiniteVolumeParticles, KernelGradients, Voronoi, g
 __version__ = "0.1.0"
 
 __all__ = [
-    "EFFECTS", "FLUXES", "INTEGRATORS", "KERNELS", "SCENES", "SCHEMES", "WEIGHTS",
+    "COMPILER_OPTIONS", "EFFECTS", "FLUXES", "INTEGRATORS", "KERNELS", "SCENES", "SCHEMES", "WEIGHTS",
     "Bump", "Calibration", "EffectCoefficient", "FinalState", "Gauges", "InitialDepth", "KernelWidth",
     "Snapshots", "Topography", "calibrate", "ensemble", "lake_at_rest",
     "ensemble_rollout", "host_devices", "host_threads", "stack_members", "threads_for",

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._compile import jit
 from ._errors import JaxsphError
 from .effects import describe, initial_parameters
 from .ensembles import _members as _ensemble_members
@@ -244,14 +245,14 @@ COMPILED_ROLLOUT_OPTIONS = frozenset(name for name, p in inspect.signature(compi
                                      if p.kind is inspect.Parameter.KEYWORD_ONLY)
 
 
-@partial(jax.jit, static_argnames=("model",))
+@partial(jit, static_argnames=("model",))
 def _compiled_tendency(model: Model, state: State, params: Params, t):
     """:meth:`Problem.tendency` on concrete inputs, compiled once per model (outside ``jit`` the
     scheme's ``lax.cond`` branches would be traced and compiled again at every call)."""
     return model.tendency(state, model.freeze(params), t)
 
 
-@partial(jax.jit, static_argnames=("model",))
+@partial(jit, static_argnames=("model",))
 def _compiled_share(model: Model, state: State, params: Params):
     """:meth:`Problem.share` as one program per model."""
     frozen = model.freeze(params)

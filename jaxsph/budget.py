@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._compile import jit
 from ._errors import JaxsphError
 from .effects import total_terms
 from .integrators import get_integrator
@@ -89,7 +90,7 @@ def water_budget(problem, n_steps: int, *, integrator="euler", cfl=0.9, dt=None,
     check_state(problem.state0)
     check_params(params, model.n, model.scheme.datum_free)
 
-    @jax.jit
+    @jit
     def run(state0):
         frozen = model.freeze(params)
         edges = boundary_operator(frozen.operator)

@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._compile import jit
 from ._errors import JaxsphError
 from ._progress import Progress
 from .model import Params, State
@@ -593,7 +594,7 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
 
     import optax  # imported here: importing jaxsph stays light for the command line
 
-    value_and_grad = jax.jit(jax.value_and_grad(scaled_loss))
+    value_and_grad = jit(jax.value_and_grad(scaled_loss))
     optimizer = optax.adam(learning_rate) if optimizer is None else optimizer
     v = jnp.asarray(start) / scales
     opt_state = optimizer.init(v)
@@ -653,4 +654,4 @@ def ensemble(problem, fit: Sequence, batch, n_steps: int, *, dt: float, initial:
         return rollout(problem.model, state, params, n_steps, integrator=integrator, dt=dt,
                        save_every=save_every, max_dt=problem.scene.max_dt)
 
-    return jax.jit(jax.vmap(member))(batch)
+    return jit(jax.vmap(member))(batch)

@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from ._compile import jit
 from ._errors import JaxsphError
 from .model import Model, Params, State
 from .solver import Rollout, check_save_steps, check_steps, rollout
@@ -116,7 +117,7 @@ def _members(model: Model, states: State, params: Params):
     return members, (0 if state_batched else None), (0 if params_batched else None), states
 
 
-@partial(jax.jit, static_argnames=("model", "n_steps", "integrator", "fixed_dt", "cfl",
+@partial(jit, static_argnames=("model", "n_steps", "integrator", "fixed_dt", "cfl",
                                    "save_every", "max_dt", "state_axis", "param_axis", "mesh"))
 def _run(model, n_steps, integrator, fixed_dt, cfl, save_every, max_dt, state_axis, param_axis,
          mesh, states, params, dt):

@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import status as st
+from ._compile import jit
 from ._errors import JaxsphError
 from ._progress import Progress
 from .effects import net_dq
@@ -342,7 +343,7 @@ def rollout(model: Model, state: State, params: Params, n_steps: int, *, integra
     return Rollout(s, t, saved[0], saved[1], top, status)
 
 
-@partial(jax.jit, static_argnames=("model", "n_steps", "integrator", "save_every", "checkpoint",
+@partial(jit, static_argnames=("model", "n_steps", "integrator", "save_every", "checkpoint",
                                    "fixed_dt"))
 def _rollout_program(model, state, params, dt, cfl, t0, max_dt, *, n_steps, integrator, save_every,
                      checkpoint, fixed_dt) -> Rollout:
@@ -406,7 +407,7 @@ def track_depth(model: Model, state: State, params: Params, t_final, *, integrat
                   jnp.asarray(cfl, dtype), jnp.asarray(np.inf if max_dt is None else max_dt, dtype))
 
 
-@partial(jax.jit, static_argnames=("model", "method"))
+@partial(jit, static_argnames=("model", "method"))
 def _track(model, method, state0, params, t_stop, cfl, max_dt) -> Tracked:
     """The loop of :func:`track_depth`, compiled once per model and integrator (the CFL number
     and ``max_dt``, ``inf`` for no cap, are arguments)."""
@@ -438,7 +439,7 @@ class _Loop(NamedTuple):
     shrink: jnp.ndarray
 
 
-@partial(jax.jit, static_argnames=("model", "integrator", "fixed_dt"))
+@partial(jit, static_argnames=("model", "integrator", "fixed_dt"))
 def _advance(model, integrator, fixed_dt, params, loop, t_stop, tol, max_steps, cfl, dt, max_dt):
     """While-loop over steps until ``t_stop``, ``residual <= tol``, ``max_steps`` more steps or
     a fatal status flag. CFL steps go through :func:`cfl_attempt` (a rejected attempt is not a
@@ -504,7 +505,7 @@ def _raise_for(loop: _Loop, fixed_dt: bool) -> None:
     status.raise_if_failed("the run")
 
 
-@partial(jax.jit, static_argnames=("model",))
+@partial(jit, static_argnames=("model",))
 def _start(model: Model, state: State, params: Params) -> _Loop:
     t0 = jnp.asarray(0.0, model.dtype)
     return _Loop(state, t0, jnp.asarray(0), jnp.asarray(np.inf, model.dtype),

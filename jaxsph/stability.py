@@ -48,6 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._compile import jit
 from ._errors import JaxsphError
 from ._progress import Progress
 from .api import DEFAULT_CFL, DEFAULT_RATIO, make_particles, setup
@@ -305,7 +306,7 @@ def tracked_run(problem, *, integrator="euler", cfl=DEFAULT_CFL, dt=None, t_fina
     dtype = model.dtype
     t_stop = jnp.asarray(np.inf if t_final is None else t_final, dtype)
 
-    @jax.jit
+    @jit
     def run(state0, params, t_stop, limit):
         frozen = model.freeze(params)
         surface0 = state0.h + params.topography

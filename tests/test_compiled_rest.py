@@ -79,15 +79,18 @@ def test_the_lakes_start_exactly_at_rest():
 @pytest.mark.parametrize("scheme", EXACT_SCHEMES)
 def test_rollout_under_jit_stays_bit_for_bit_at_rest(scheme, jitter):
     """``Problem.rollout`` (a ``lax.scan``) under ``jit``, one program per integrator (as a user
-    compiles it; a program holding all three fuses differently)."""
+    compiles it; a program holding all three fuses differently), compiled with XLA's default
+    options and with the options of jaxsph's own programs (``jaxsph.COMPILER_OPTIONS``: 512-bit
+    vectors, which change how the loops are vectorised)."""
     problems = lakes(scheme, jitter)
     misses = []
     for name in INTEGRATORS:
-        rollout = jax.jit(lambda state, params: problems["lake-emerged"].rollout(
-            STEPS, state, params, integrator=name).state)
-        for lake, p in problems.items():
-            out = rollout(p.state0, p.params)
-            misses += rest_errors(p, np.asarray(out.h), np.asarray(out.q), f"{lake}, rollout, {name}")
+        for label, options in (("default options", {}), ("COMPILER_OPTIONS", jaxsph.COMPILER_OPTIONS)):
+            rollout = jax.jit(lambda state, params: problems["lake-emerged"].rollout(
+                STEPS, state, params, integrator=name).state, compiler_options=options)
+            for lake, p in problems.items():
+                out = rollout(p.state0, p.params)
+                misses += rest_errors(p, np.asarray(out.h), np.asarray(out.q), f"{lake}, rollout, {name}, {label}")
     assert not misses, "; ".join(misses)
 
 
