@@ -20,6 +20,13 @@ give exactly zero pair terms, so lakes at rest stay exact. Under ``vmap`` the pr
 batched and JAX turns the conditional into a select of both branches: values are unchanged,
 the boundary is gone, and the zeros cost a fill.
 
+XLA's CPU backend does not merge sibling kernels into one loop with several outputs (no
+multi-output fusion there), so each stored array is computed in its own loop from the arrays
+its inputs were stored in. What to store is therefore a trade: ``wb`` stores each row's mass
+flux, momentum flux, ``dp`` and upwind candidates and lets the sums form the pair terms from
+them, since storing its four pair terms computed the flux again in each of their loops (see
+:func:`jaxsph.schemes._wb_sums`; 1.3-1.4x on the whole step, 2026-12-21).
+
 Used by ``wb``, ``hydrostatic``, ``naive`` and ``hydrodynamic`` (2026-12-20, side-by-side
 runs of ``benchmarks/throughput.py``: ``hydrodynamic`` 2-3.4x faster at N = 1e4-1e6 on one
 core and on two; ``hydrostatic`` and ``naive`` within that day's noise, README "Benchmarks").

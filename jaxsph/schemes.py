@@ -26,7 +26,7 @@ bed, so no films run ahead of an advancing front, and a dry bank no longer pushe
 with a full ``g dZ^2/4``. The switch is per pair, so the mass flux stays single-valued
 (conservative), and both branches vanish at rest.
 
-Exact zeros: every momentum pair term ``F^mom - P_i`` is evaluated by :func:`_pair_terms` as the
+Exact zeros: every momentum pair term ``F^mom - P_i`` is evaluated by :func:`_pair_fluxes` as the
 flux of ``f - P_i`` (see there), so that a pair at rest gives an exact zero whatever fused
 multiply-adds the compiler forms.
 

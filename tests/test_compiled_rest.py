@@ -7,7 +7,7 @@ written as ``F^q - P(h_i)`` then subtracts a rounded ``P`` from a flux whose ``P
 ``q u + P``, leaving the product's rounding error: before 40278f0 ``hydrostatic`` reached
 max|q| = 2.4e-17 (lake-emerged) and 1.2e-15 (the cliff) here with SSP-RK2/3 (these tests fail
 there). The pair terms are now written so that a state at rest gives exact zeros however the
-products are contracted (:func:`jaxsph.schemes._pair_terms`); these tests run the compiled
+products are contracted (:func:`jaxsph.schemes._pair_fluxes`); these tests run the compiled
 programs themselves, one per integrator as a user compiles them (fusion depends on the program).
 
 Lakes: ``lake-emerged`` (dry crest, wet/dry pairs) and a lake over a 1 m cliff (a bed step of
