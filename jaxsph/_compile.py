@@ -12,9 +12,11 @@ multiply-adds XLA forms either way, and every exactness test runs through these 
 
 The options are a property of a compiled program, not a global setting: they apply to the
 programs jaxsph compiles (:func:`jit`) and change nothing else in the process. JAX accepts
-compile options only on an outermost ``jit``; called inside another ``jit`` (or ``grad``, ``vmap``)
-with traced arguments, a function made by :func:`jit` traces inline without them, as a plain
-``jax.jit`` function would. A program of your own that calls jaxsph inside its own ``jax.jit``
+compile options only on an outermost ``jit``; called while any JAX transformation is tracing
+(inside another ``jit``, ``grad``, ``vmap``; also with concrete arguments, as a jitted closure
+over a traced value is), a function made by :func:`jit` traces inline without them, as a plain
+``jax.jit`` function would. Whether a trace is active is JAX's ``trace_state_clean`` (a private
+function of the pinned jax 0.10.2; ``tests/test_minmax.py`` checks the cases). A program of your own that calls jaxsph inside its own ``jax.jit``
 gets them with ``jax.jit(f, compiler_options=jaxsph.COMPILER_OPTIONS)``.
 """
 
@@ -23,14 +25,15 @@ from __future__ import annotations
 import functools
 
 import jax
+from jax._src.core import trace_state_clean
 
 #: XLA options of every program jaxsph compiles (see the module docstring)
 COMPILER_OPTIONS = {"xla_cpu_prefer_vector_width": 512}
 
 
 def jit(fun=None, **kwargs):
-    """``jax.jit`` with :data:`COMPILER_OPTIONS` where called with concrete arguments, plain
-    ``jax.jit`` where any argument is traced (see the module docstring); usable as ``@jit``,
+    """``jax.jit`` with :data:`COMPILER_OPTIONS` where called outside any trace, plain
+    ``jax.jit`` inside one (see the module docstring); usable as ``@jit``,
     ``@jit(static_argnames=...)`` or ``partial(jit, ...)``."""
     if fun is None:
         return lambda f: jit(f, **kwargs)
@@ -40,7 +43,7 @@ def jit(fun=None, **kwargs):
     @functools.wraps(fun)
     def call(*args, **kw):
         leaves = jax.tree_util.tree_leaves((args, kw))
-        traced = any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
+        traced = not trace_state_clean() or any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
         return (nested if traced else outermost)(*args, **kw)
 
     call.lower = outermost.lower

@@ -2,8 +2,8 @@
 and ``jnp.maximum``.
 
 XLA's CPU backend lowers ``lax.min``/``lax.max`` to LLVM's ``llvm.minimum``/``llvm.maximum``, which
-must propagate NaN and order signed zeros; on the development machine's AVX2 code each costs
-several vector instructions. A compare and a select cost two. Measured on that machine (one core,
+must propagate NaN and order signed zeros; in the development machine's vector code each costs
+several instructions. A compare and a select cost two. Measured on that machine (one core,
 float64, N = 1e5, 15 rounds of ``max(x b, d) - min(a, x)`` in one fused loop): 9.0 ns per element
 with ``jnp.maximum``/``jnp.minimum``, 4.1 ns with these. ``wb``'s pair terms hold some twenty
 minima and maxima per pair (wave speeds, the pair's datum, the CFL speed).

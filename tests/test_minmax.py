@@ -76,3 +76,24 @@ def test_jaxsph_jit_works_at_top_level_and_nested():
     grad = jax.grad(lambda y: jnp.sum(f(y)))(x)
     assert np.allclose(np.asarray(grad), np.asarray(jnp.cos(x) * x + jnp.sin(x)), rtol=0, atol=1e-15)
     assert COMPILER_OPTIONS == jaxsph.COMPILER_OPTIONS
+
+
+def test_jaxsph_jit_inside_grad_with_a_traced_closure():
+    """A jitted closure over a traced value, called with concrete arguments under ``grad``
+    (what ``jaxsph.ensemble`` does), must trace inline instead of asking for compile options."""
+    def loss(scale):
+        @jit
+        def f(x):
+            return jnp.sum(jnp.sin(x) * scale)
+
+        return f(jnp.linspace(0.0, 1.0, 5))
+
+    assert np.isclose(float(jax.grad(loss)(2.0)), float(jnp.sum(jnp.sin(jnp.linspace(0.0, 1.0, 5)))),
+                      rtol=0, atol=1e-15)
+
+
+def test_calibration_ensemble_is_differentiable_in_its_step():
+    p = jaxsph.setup("bump-subcritical", 30)
+    batch = np.array([[0.1, 10.0, 1.5], [0.12, 10.0, 1.5]])
+    grad = jax.grad(lambda dt: jaxsph.ensemble(p, [jaxsph.Bump()], batch, 3, dt=dt).state.q.sum())(1e-3)
+    assert np.isfinite(float(grad))
