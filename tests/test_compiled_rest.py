@@ -77,15 +77,20 @@ def test_the_lakes_start_exactly_at_rest():
 
 @pytest.mark.parametrize("jitter", [0.4])  # the lattice is covered by test_lake_at_rest.py
 @pytest.mark.parametrize("scheme", EXACT_SCHEMES)
-def test_rollout_under_jit_stays_bit_for_bit_at_rest(scheme, jitter):
+def test_rollout_under_jit_stays_bit_for_bit_at_rest(scheme, jitter, request):
     """``Problem.rollout`` (a ``lax.scan``) under ``jit``, one program per integrator (as a user
-    compiles it; a program holding all three fuses differently), compiled with XLA's default
-    options and with the options of jaxsph's own programs (``jaxsph.COMPILER_OPTIONS``: 512-bit
-    vectors, which change how the loops are vectorised)."""
+    compiles it; a program holding all three fuses differently), compiled with the options of
+    jaxsph's own programs (``jaxsph.COMPILER_OPTIONS``: 512-bit vectors, which change how the
+    loops are vectorised) and with XLA's default options (by default for SSP-RK3 only, the
+    program that fuses most; every integrator with ``--full``)."""
     problems = lakes(scheme, jitter)
     misses = []
+    full = request.config.getoption("--full")
     for name in INTEGRATORS:
-        for label, options in (("default options", {}), ("COMPILER_OPTIONS", jaxsph.COMPILER_OPTIONS)):
+        option_sets = [("COMPILER_OPTIONS", jaxsph.COMPILER_OPTIONS)]
+        if full or name == "ssprk3":
+            option_sets.append(("default options", {}))
+        for label, options in option_sets:
             rollout = jax.jit(lambda state, params: problems["lake-emerged"].rollout(
                 STEPS, state, params, integrator=name).state, compiler_options=options)
             for lake, p in problems.items():
