@@ -16,8 +16,9 @@ compile options only on an outermost ``jit``; called while any JAX transformatio
 (inside another ``jit``, ``grad``, ``vmap``; also with concrete arguments, as a jitted closure
 over a traced value is), a function made by :func:`jit` traces inline without them, as a plain
 ``jax.jit`` function would. Whether a trace is active is JAX's ``trace_state_clean`` (a private
-function of the pinned jax 0.10.2; ``tests/test_minmax.py`` checks the cases). A program of your own that calls jaxsph inside its own ``jax.jit``
-gets them with ``jax.jit(f, compiler_options=jaxsph.COMPILER_OPTIONS)``.
+function of the pinned jax 0.10.2; ``tests/test_minmax.py`` checks the cases). A program of
+your own that calls jaxsph inside its own ``jax.jit`` gets them with
+``jax.jit(f, compiler_options=jaxsph.COMPILER_OPTIONS)``.
 """
 
 from __future__ import annotations
@@ -41,10 +42,8 @@ def jit(fun=None, **kwargs):
     nested = jax.jit(fun, **kwargs)
 
     @functools.wraps(fun)
-    def call(*args, **kw):
-        leaves = jax.tree_util.tree_leaves((args, kw))
-        traced = not trace_state_clean() or any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
-        return (nested if traced else outermost)(*args, **kw)
+    def call(*args, **kw):  # a traced argument implies an active trace, so this check covers it
+        return (outermost if trace_state_clean() else nested)(*args, **kw)
 
     call.lower = outermost.lower
     call._cache_size = lambda: outermost._cache_size() + nested._cache_size()
