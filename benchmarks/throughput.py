@@ -3,11 +3,15 @@
     python benchmarks/throughput.py [--sizes 10000 100000 1000000] [--schemes wb fv ...]
                                     [--cores 1 2 auto] [--members 8] [--ensemble-n 10000]
                                     [--dtype float64] [--steps S] [--repeats R]
+                                    [--block auto|none|B]
 
 Configuration (issue 2): first order, explicit Euler, CFL step recomputed every step, Wendland C2,
 l = 1.3 dx, HLL, scene ``dam-stoker`` (walls), float64 unless ``--dtype float32``. A rollout is
 a ``lax.scan`` of a fixed number of steps, compiled once (compile time reported separately)
 and timed warm as the best of ``--repeats`` runs. particle-updates/s = N * steps / wall seconds.
+``--block`` is passed to ``setup`` (default "auto": blocks of 16 384 particles from 65 536 on,
+:mod:`jaxsph.blocks`; "none" evaluates the whole set at once); the "block" column says what a row
+ran with.
 
 Every row runs in its own process, so that its peak memory can be read and its core count
 set: "1" pins the process to CPU 0 before JAX starts (XLA then makes a one-thread pool),
@@ -73,7 +77,9 @@ def child(spec: dict) -> dict:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
     n, steps, members = spec["n"], spec["steps"], spec.get("members", 0)
-    problem = jaxsph.setup("dam-stoker", n, scheme=spec["scheme"], ratio=1.3, dtype=spec["dtype"])
+    problem = jaxsph.setup("dam-stoker", n, scheme=spec["scheme"], ratio=1.3, dtype=spec["dtype"],
+                           block=spec.get("block", "auto"))
+    spec["block_size"] = problem.model.blocks.size if problem.model.blocks else 0
     if members:
         scale = jnp.linspace(0.9, 1.1, members, dtype=problem.model.dtype)[:, None]
         states = jaxsph.State(problem.state0.h[None] * scale, jnp.zeros((members, n), problem.model.dtype))
@@ -132,7 +138,7 @@ def per_particle(row: dict, baseline: dict, n: int) -> str:
 def throughput_table(args) -> None:
     where = "GPU memory: peak bytes in use" if args.gpu else "memory: peak resident"
     print(f"\n## Throughput ({args.dtype}; M particle-updates/s; {where} bytes per particle)\n")
-    print(f"{'scheme':13s} {'N':>9s} {'cores':>5s} {'threads':>7s} {'steps':>6s} {'compile s':>9s} "
+    print(f"{'scheme':13s} {'N':>9s} {'cores':>5s} {'threads':>7s} {'block':>6s} {'steps':>6s} {'compile s':>9s} "
           f"{'run s':>7s} {'M upd/s':>8s} {'B/particle':>10s}")
     settings = [0] if args.gpu else args.cores
     for scheme in args.schemes:
@@ -142,13 +148,14 @@ def throughput_table(args) -> None:
             rates = {}
             for cores in settings:
                 spec = dict(scheme=scheme, n=n, steps=args.steps or default_steps(n), cores=cores,
-                            repeats=args.repeats, dtype=args.dtype)
+                            repeats=args.repeats, dtype=args.dtype, block=args.block)
                 r = measure(spec)
                 if "error" in r:
                     print(f"{scheme:13s} {n:9d} {cores!s:>5s}  failed: {r['error']}", flush=True)
                     continue
                 rates[cores] = r["rate"]
-                print(f"{scheme:13s} {n:9d} {cores!s:>5s} {r.get('threads', 0):7d} {r['steps']:6d} "
+                print(f"{scheme:13s} {n:9d} {cores!s:>5s} {r.get('threads', 0):7d} "
+                      f"{r['block_size'] or '-'!s:>6s} {r['steps']:6d} "
                       f"{r['compile_s']:9.2f} {r['run_s']:7.3f} {r['rate'] / 1e6:8.1f} "
                       f"{per_particle(r, baselines[cores], n):>10s}", flush=True)
             for two in (2, "auto"):
@@ -162,7 +169,7 @@ def ensemble_table(args) -> None:
     print(f"\n## Ensembles: wb, N = {n}, {steps} steps, shared CFL step unless 'fixed dt' ({args.dtype})\n")
     print(f"{'run':40s} {'M upd/s total':>13s} {'per member':>10s} {'vs 1 run, 2 cores':>17s} "
           f"{'vs 1 run, 1 core':>16s}")
-    base = dict(scheme="wb", n=n, steps=steps, repeats=args.repeats, dtype=args.dtype)
+    base = dict(scheme="wb", n=n, steps=steps, repeats=args.repeats, dtype=args.dtype, block=args.block)
     if args.gpu:
         single = measure(dict(base, cores=0))
         for name, r, m in (("one run, GPU", single, 1),
@@ -206,6 +213,8 @@ def main(argv=None):
     parser.add_argument("--dtype", default="float64", choices=["float64", "float32"])
     parser.add_argument("--steps", type=int, default=0, help="steps per run (default: about 2e7 / N, at least 50)")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--block", default="auto", type=lambda v: v if v == "auto" else None if v == "none" else int(v),
+                        help="particles per block (jaxsph.blocks): auto (default), none or a number")
     parser.add_argument("--skip", nargs="*", default=[], choices=["throughput", "ensembles"])
     parser.add_argument("--gpu", action="store_true",
                         help="run every row on JAX's GPU (cores column 0); refuses to run without one")

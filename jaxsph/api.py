@@ -26,6 +26,7 @@ from .ensembles import ensemble_rollout
 from .fluxes import DEFAULT_FLUX
 from .integrators import DEFAULT_INTEGRATOR, get_integrator
 from .kernels import DEFAULT_KERNEL, get_kernel
+from .blocks import check_block
 from .model import Model, Params, State, check_order, get_dtype, make_model
 from .reconstruction import DEFAULT_LIMITER
 from .particles import ParticleSet, check_count, check_seed, jittered, lattice
@@ -355,7 +356,7 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
           kernel=DEFAULT_KERNEL, ratio: float = DEFAULT_RATIO, jitter: float = 0.0, seed: int = 0,
           flux=DEFAULT_FLUX, correction="m1", max_ratio: float | None = None, dtype="float64",
           particles: ParticleSet | None = None, weights=None, order=1,
-          limiter=DEFAULT_LIMITER) -> Problem:
+          limiter=DEFAULT_LIMITER, block="auto") -> Problem:
     """Discretise ``scene`` on ``n_particles`` interior particles.
 
     ``ratio = l / dx`` sets the kernel width ``l`` (``dx = L / N``); the neighbourhood is built
@@ -364,10 +365,13 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
     :mod:`jaxsph.weights`); by default the scheme's own on a lattice and "fvpm" in place of
     kernel gradients on any other particle set. ``order=2`` reconstructs the pair states to the
     pair midpoints with ``limiter`` ("minmod" or "vanalbada"; :mod:`jaxsph.reconstruction`),
-    for the schemes that have a second order (wb, hydrostatic, fv, naive).
+    for the schemes that have a second order (wb, hydrostatic, fv, naive). ``block`` ("auto",
+    ``None`` or a number of particles) evaluates a first-order scheme block by block over the
+    particles, which keeps its intermediate arrays in the caches on large sets (``"auto"``:
+    blocks of 16 384 from 65 536 interior particles on; :mod:`jaxsph.blocks`).
     """
     scene = get_scene(scene)
-    check_order(get_scheme(scheme), order, limiter)
+    reconstruction = check_order(get_scheme(scheme), order, limiter)
     get_kernel(kernel)
     dtype = get_dtype(dtype)
     if correction not in CORRECTIONS:
@@ -390,6 +394,7 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
             raise JaxsphError(f"the particles cover {particles.domain}, not the scene's domain "
                               f"{tuple(float(v) for v in scene.domain)}")
         n_particles = particles.n
+    check_block(block, n_particles, reconstruction.order, get_scheme(scheme))
     check_memory(n_particles, _planned_weights(scheme, weights, jitter, particles), kernel, max_ratio)
     if particles is None:
         particles = make_particles(scene, n_particles, jitter, seed)
@@ -397,7 +402,7 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
     model = make_model(particles, scheme, scene.left, scene.right, kernel=kernel,
                        max_width=max_ratio * dx, flux=flux, weights=weights, correction=correction,
                        topography_fn=lambda x: _call_scene(scene, "topography", x), g=scene.g, dtype=dtype,
-                       effects=scene.effects, order=order, limiter=limiter)
+                       effects=scene.effects, order=order, limiter=limiter, block=block)
     z, h0, q0 = _scene_arrays(scene, particles, dtype)
     state0 = State(jnp.asarray(h0, dtype), jnp.asarray(q0, dtype))
     params = Params(topography=jnp.asarray(z, dtype), kernel_width=jnp.asarray(ratio * dx, dtype),
@@ -586,7 +591,7 @@ def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme
              steady_tol: float | None = None, save_every: float | None = None,
              progress: bool = False, dtype="float64", max_dt: float | None = None,
              weights=None, max_steps: int = DEFAULT_MAX_STEPS, order=1,
-             limiter=DEFAULT_LIMITER) -> Result:
+             limiter=DEFAULT_LIMITER, block="auto") -> Result:
     """Simulate a named scene and return a :class:`Result`.
 
     Steady scenes run until the residual (see :mod:`jaxsph.solver`) falls below the scene's
@@ -596,11 +601,11 @@ def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme
     ``max_dt`` caps the CFL step (default: the scene's ``max_dt``, if any). ``weights`` picks
     the pair-weight family (see :func:`setup`). A run that would take more than ``max_steps``
     steps is refused (see :func:`jaxsph.solver.integrate`); ``Result.status`` holds what the
-    run's status found (:mod:`jaxsph.status`).
+    run's status found (:mod:`jaxsph.status`). ``block``: see :func:`setup`.
     """
     problem = setup(scene, n_particles, scheme=scheme, kernel=kernel, ratio=ratio, jitter=jitter,
                     seed=seed, flux=flux, correction=correction, dtype=dtype, weights=weights,
-                    order=order, limiter=limiter)
+                    order=order, limiter=limiter, block=block)
     return run(problem, integrator=integrator, t_final=t_final, cfl=cfl, dt=dt,
                steady_tol=steady_tol, save_every=save_every, progress=progress, max_dt=max_dt,
                max_steps=max_steps)

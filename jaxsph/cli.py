@@ -113,6 +113,9 @@ def _parser() -> argparse.ArgumentParser:
                      "wb, hydrostatic, fv, naive)")
     run.add_argument("--limiter", default="minmod", help="limiter of order 2: minmod (default) or vanalbada")
     run.add_argument("--dtype", default="float64")
+    run.add_argument("--block", default="auto",
+                     help="particles per block of the first-order pair sums: auto (default: blocks of "
+                          "16384 from 65536 particles on), none, or a number; see jaxsph.blocks")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--threads", default="auto", help=THREADS_HELP)
 
@@ -152,6 +155,16 @@ def _plot_formats() -> set[str]:
     from matplotlib.figure import Figure
 
     return set(Figure().canvas.get_supported_filetypes())
+
+
+def _block(text: str):
+    """``--block``: "auto", "none" or a number of particles (checked by :func:`jaxsph.blocks.check_block`)."""
+    text = str(text).strip().lower()
+    if text in ("auto", "none"):
+        return None if text == "none" else "auto"
+    if not text.isdigit():
+        raise JaxsphError(f"--block must be auto, none or a positive number of particles, got {text!r}")
+    return int(text)
 
 
 def _output_file(option: str, path: str | None, stem: str, suffix: str) -> Path | None:
@@ -201,6 +214,7 @@ def _run(args) -> None:
                  t_final=args.t_final, cfl=args.cfl, flux=args.flux, steady_tol=args.steady_tol,
                  save_every=args.save_every, progress=not args.quiet, dtype=args.dtype,
                  max_dt=args.max_dt, weights=args.weights, order=args.order, limiter=args.limiter,
+                 block=_block(args.block),
                  **({} if args.max_steps is None else {"max_steps": args.max_steps}))
     status = ""
     if r.converged is not None:

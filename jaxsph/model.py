@@ -25,6 +25,7 @@ import numpy as np
 
 from . import status
 from ._errors import JaxsphError
+from .blocks import Blocks, check_block
 from .boundaries import check_pair
 from .effects import EffectFields, check_effects, initial_parameters, total_terms
 from .fluxes import DEFAULT_FLUX, get_flux
@@ -122,6 +123,7 @@ class Model:
     dtype: object = jnp.float64
     effects: tuple = ()
     reconstruction: object = FirstOrder()  # jaxsph.reconstruction: FirstOrder() or Muscl(limiter)
+    blocks: Blocks | None = None  # jaxsph.blocks: first-order pair sums block by block
 
     # -- identity by value: equal configurations share one compiled driver ----------------
     @cached_property
@@ -136,7 +138,7 @@ class Model:
         for z in self.ghost_topography:
             _digest_value(digest, z)
         config = (self.scheme, self.flux, self.kernel, self.weights, self.left, self.right,
-                  self.g, np.dtype(self.dtype).name, self.effects, self.reconstruction)
+                  self.g, np.dtype(self.dtype).name, self.effects, self.reconstruction, self.blocks)
         return (digest.hexdigest(),) + tuple(_hashable(c) for c in config)
 
     def __hash__(self) -> int:
@@ -269,18 +271,28 @@ class Model:
 
     def tendency(self, state: State, frozen: Frozen, t=0.0) -> Tendency:
         """``dh/dt``, ``dq/dt`` (plus a friction damping rate, if declared) and the CFL rate at
-        the interior particles, at time ``t``."""
-        f = self.fields(state, frozen)
-        if self.reconstruction.order == 1:
-            k = self.scheme.tendency(f, frozen.operator, self.g, self.flux)
+        the interior particles, at time ``t``. With :attr:`blocks` the scheme runs block by block
+        over the particles (:mod:`jaxsph.blocks`: the same values, bit for bit)."""
+        if self.blocks is not None and self.reconstruction.order == 1:
+            h_ext, q_ext = self.extend(state)
+            k = Tendency(*self.blocks.tendency(self._scheme_on_window, h_ext, q_ext,
+                                                frozen.topography, frozen.operator, self.n))
         else:
-            pairs = self.reconstruction.pair_states(f, self.geometry, self.g)
-            k = self.scheme.tendency(f, frozen.operator, self.g, self.flux, pairs)
+            f = self.fields(state, frozen)
+            if self.reconstruction.order == 1:
+                k = self.scheme.tendency(f, frozen.operator, self.g, self.flux)
+            else:
+                pairs = self.reconstruction.pair_states(f, self.geometry, self.g)
+                k = self.scheme.tendency(f, frozen.operator, self.g, self.flux, pairs)
         if not self.effects:
             return k
         dh, dq, damping = total_terms(self.effects, frozen.effects, t, state,
                                       self.effect_fields(frozen), k.dh, k.dq)
         return Tendency(dh, dq, k.rate, damping)
+
+    def _scheme_on_window(self, h, q, Z, op: PairOperator) -> Tendency:
+        """The first-order scheme over extended arrays ``h, q, Z`` and their pair operator."""
+        return self.scheme.tendency(fields(h, q, Z, self.g), op, self.g, self.flux)
 
     @cached_property
     def geometry(self):
@@ -394,16 +406,20 @@ def make_model(
     effects=(),
     order=1,
     limiter="minmod",
+    block="auto",
 ) -> Model:
     """Assemble a :class:`Model`; ``max_width`` is the largest kernel width it must support.
 
     ``weights`` is a weight family or its name (:mod:`jaxsph.weights`); ``None`` picks
     :func:`default_weights`. ``correction`` ("m1" or "none") applies to kernel-gradient weights.
     ``order`` 2 reconstructs the pair states with ``limiter`` (:mod:`jaxsph.reconstruction`).
+    ``block`` ("auto", ``None`` or a number of particles) evaluates a first-order scheme block by
+    block over the particles (:mod:`jaxsph.blocks`; the same values, faster on large sets).
     """
     effects = check_effects(effects)
     scheme = get_scheme(scheme)
     reconstruction = check_order(scheme, order, limiter)
+    blocks = check_block(block, particles.n, reconstruction.order, scheme)
     kernel = get_kernel(kernel)
     dtype = get_dtype(dtype)
     check_pair(left, right)
@@ -449,6 +465,7 @@ def make_model(
         dtype=dtype,
         effects=effects,
         reconstruction=reconstruction,
+        blocks=blocks,
     )
 
 

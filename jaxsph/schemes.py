@@ -682,6 +682,7 @@ class Scheme:
     share: Callable | None = None  # (fields, operator, g) -> per-particle reconstruction share
     orders: tuple = (1, 2)  # spatial orders it supports (2: tendency(..., pairs) takes
     #                         the midpoint states of jaxsph.reconstruction.Muscl)
+    blocks: bool = True  # may be evaluated block by block over the particles (jaxsph.blocks)
 
 
 SCHEMES = {
@@ -689,7 +690,7 @@ SCHEMES = {
                  "well balanced on any particle set (wet/dry too); mass conservative"),
     "poster": Scheme("poster", poster, KernelGradients(),
                      "the poster's source term; balanced where Xbar exists (lattice), not on disordered particles",
-                     datum_free=False, orders=(1,)),
+                     datum_free=False, orders=(1,), blocks=False),  # exact flat lakes need whole-set fusion
     "naive": Scheme("naive", naive, KernelGradients(),
                     "physical HLL + pointwise source; not well balanced (error O(dx))"),
     "hydrostatic": Scheme("hydrostatic", hydrostatic, KernelGradients(),

@@ -1,0 +1,125 @@
+"""Cache blocking: the scheme's pair sums evaluated block by block over the particles (issue 11).
+
+A first-order tendency at interior particle ``p`` reads the extended fields at ``p - K .. p + K``
+and the pair weights of the pairs that end at ``p`` (``K`` stencil rows, :mod:`jaxsph.operators`).
+So a block of ``B`` interior particles ``[s, s + B)`` needs the extended arrays on
+``[s, s + B + 2 K)`` and the weight columns ``[s, s + B + K)``, and nothing else. Evaluating the
+scheme on such windows, one after another in a loop, does the same arithmetic on the same
+numbers as one evaluation over the whole set. The values agree to round-off, not always bit for
+bit: a particle may fall in the vectorised part of one of XLA's loops over the whole set and in
+the scalar remainder of the loop over its block, and the two can contract a multiply and an add
+differently (measured: most outputs bitwise equal, the largest difference 2.8e-17 in ``dh`` of
+wb and 8.9e-16 in ``dq`` of naive, both below ``eps`` times the largest value). Equal free
+surfaces give exact zeros however the compiler contracts (:func:`jaxsph.schemes._pair_fluxes`),
+so lakes at rest stay exactly at rest (``tests/test_blocks.py``, which also checks every scheme,
+every boundary type, wet/dry beds, jittered particles, rollouts, gradients and ``vmap``).
+
+Why: XLA's CPU backend computes each stored intermediate array of the scheme in its own loop
+over the particles (:mod:`jaxsph._stored`). Over a million particles those arrays live in main
+memory, and one ``wb`` step moved about 860 bytes per particle (issue 11's note of 2026-12-21).
+Over a block of ``B = 16 384`` particles they stay in the caches (the 2-core development
+machine: 1 MiB L2 per core, 32 MiB L3), and only the block's inputs and the tendency travel to
+and from memory. Measured there, one thread, ``wb`` on dam-stoker, float64: 24 -> 48 M
+particle-updates/s at N = 1e6 and 56 -> 68 at N = 1e5 (``benchmarks/throughput.py`` has the
+full table).
+
+Each window is handed to the scheme through :func:`jaxsph._stored.stored_then`, with the loop
+index as the probe: the windows are stored before the scheme reads them. Without that boundary
+XLA fuses the dynamic slices into every kernel of the scheme, whose loops then do not vectorise
+(``fv`` and ``hydrostatic`` ran at half the unblocked speed). The predicate comes from the loop
+counter, which ``vmap`` does not batch, so the boundary also holds for ensembles.
+
+``poster`` is never blocked (:func:`check_block`). Where the set is not a whole number of blocks, the last block starts at ``N - B`` and overlaps
+the one before it; the overlap is computed twice, to the same values. Only first-order schemes
+are blocked; a second-order reconstruction reads a wider stencil and its pair geometry, and is
+evaluated over the whole set (``Model.tendency``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import JaxsphError
+from ._stored import stored_then
+from .operators import PairOperator
+
+#: particles per block where blocking is automatic: 10 000-20 000 ran fastest at N = 1e6
+#: (wb, one thread: 2 500 -> 36, 5 000 -> 39, 10 000 -> 48, 20 000 -> 49, 50 000 -> 45, 100 000 -> 38 M/s)
+DEFAULT_BLOCK = 16_384
+#: ``block="auto"`` blocks sets of at least this many interior particles
+AUTO_FROM = 4 * DEFAULT_BLOCK
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """Evaluate a first-order tendency in blocks of ``size`` interior particles."""
+
+    size: int
+
+    def starts(self, n: int) -> np.ndarray:
+        """First interior particle of each block: ``0, B, 2B, ...`` and ``N - B`` for the last
+        (which overlaps its predecessor where ``B`` does not divide ``N``)."""
+        count = -(-n // self.size)
+        return np.minimum(np.arange(count) * self.size, n - self.size)
+
+    def tendency(self, scheme_tendency, h, q, Z, op: PairOperator, n: int):
+        """``scheme_tendency(h, q, Z, op)`` (over extended arrays and a pair operator, returning a
+        :class:`jaxsph.schemes.Tendency` without damping) evaluated block by block and assembled
+        over the ``n`` interior particles."""
+        K = op.offsets
+        B = self.size
+        starts = jnp.asarray(self.starts(n))
+
+        def window(start):
+            ext = tuple(jax.lax.dynamic_slice(v, (start,), (B + 2 * K,)) for v in (h, q, Z))
+            weights = tuple(jax.lax.dynamic_slice(w, (0, start), (K, B + K))
+                            for w in (op.right_weighted, op.left_weighted))
+            return ext, weights, jax.lax.dynamic_slice(op.volumes, (start,), (B,))
+
+        def evaluate(operands):
+            (hb, qb, Zb), (right_weighted, left_weighted), volumes = operands
+            k = scheme_tendency(hb, qb, Zb, PairOperator(right_weighted, left_weighted, volumes))
+            return k.dh, k.dq, k.rate
+
+        def body(i, out):
+            start = starts[i]
+            values = stored_then(evaluate, window(start), start.astype(h.dtype))
+            return tuple(jax.lax.dynamic_update_slice(o, v, (start,)) for o, v in zip(out, values))
+
+        empty = tuple(jnp.zeros(n, h.dtype) for _ in range(3))
+        return jax.lax.fori_loop(0, starts.shape[0], body, empty)
+
+
+def check_block(block, n: int, order: int, scheme) -> Blocks | None:
+    """The blocking of a model of ``n`` interior particles with ``scheme`` (a
+    :class:`jaxsph.schemes.Scheme`): ``"auto"`` (blocks of :data:`DEFAULT_BLOCK` for first-order
+    models of at least :data:`AUTO_FROM` particles whose scheme allows blocks), ``None`` (one
+    evaluation over the whole set), or a block size in particles (first order only, at most
+    ``n``).
+
+    ``poster`` does not allow blocks: its flat wet regions on the lattice are exactly at rest
+    only where XLA fuses its pair terms into its sums over the whole set, and in blocks they
+    read ``dq = 4.4e-17`` (``tests/test_poster.py``)."""
+    if isinstance(block, Blocks):
+        block = block.size
+    if block is None:
+        return None
+    if isinstance(block, str):
+        if block != "auto":
+            raise JaxsphError(f"block must be 'auto', None or a positive number of particles, got {block!r}")
+        return Blocks(DEFAULT_BLOCK) if order == 1 and scheme.blocks and n >= AUTO_FROM else None
+    if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
+        raise JaxsphError(f"block must be 'auto', None or a positive number of particles, got {block!r}")
+    if not scheme.blocks:
+        raise JaxsphError(f"scheme {scheme.name!r} is not evaluated in blocks (its exact flat lakes need "
+                          "one evaluation over the whole set); use block=None or 'auto'")
+    if order != 1:
+        raise JaxsphError("block: only first-order models are evaluated in blocks (a second-order "
+                          "reconstruction reads a wider stencil); use block=None or 'auto'")
+    if block > n:
+        raise JaxsphError(f"block ({block}) is larger than the particle set ({n} interior particles)")
+    return Blocks(int(block))
