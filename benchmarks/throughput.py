@@ -9,7 +9,7 @@ Configuration (issue 2): first order, explicit Euler, CFL step recomputed every 
 l = 1.3 dx, HLL, scene ``dam-stoker`` (walls), float64 unless ``--dtype float32``. A rollout is
 a ``lax.scan`` of a fixed number of steps, compiled once (compile time reported separately)
 and timed warm as the best of ``--repeats`` runs. particle-updates/s = N * steps / wall seconds.
-``--block`` is passed to ``setup`` (default "auto": blocks of 16 384 particles from 65 536 on,
+``--block`` is passed to ``setup`` (default "auto": blocks of at most 16 384 particles from 65 536 on,
 :mod:`jaxsph.blocks`; "none" evaluates the whole set at once); the "block" column says what a row
 ran with.
 

@@ -17,7 +17,7 @@ every boundary type, wet/dry beds, jittered particles, rollouts, gradients and `
 Why: XLA's CPU backend computes each stored intermediate array of the scheme in its own loop
 over the particles (:mod:`jaxsph._stored`). Over a million particles those arrays live in main
 memory, and one ``wb`` step moved about 860 bytes per particle (issue 11's note of 2026-12-21).
-Over a block of ``B = 16 384`` particles they stay in the caches (the 2-core development
+Over a block of at most 16 384 particles they stay in the caches (the 2-core development
 machine: 1 MiB L2 per core, 32 MiB L3), and only the block's inputs and the tendency travel to
 and from memory. Measured there, one thread, ``wb`` on dam-stoker, float64: 24 -> 48 M
 particle-updates/s at N = 1e6 and 56 -> 68 at N = 1e5 (``benchmarks/throughput.py`` has the
@@ -29,9 +29,9 @@ XLA fuses the dynamic slices into every kernel of the scheme, whose loops then d
 (``fv`` and ``hydrostatic`` ran at half the unblocked speed). The predicate comes from the loop
 counter, which ``vmap`` does not batch, so the boundary also holds for ensembles.
 
-``poster`` is never blocked (:func:`check_block`). Where the set is not a whole number of blocks, the last block starts at ``N - B`` and overlaps
-the one before it; the overlap is computed twice, to the same values. Only first-order schemes
-are blocked; a second-order reconstruction reads a wider stencil and its pair geometry, and is
+``poster`` is never blocked (:func:`check_block`). Where the set is not a whole number of
+blocks, the last block starts at ``N - B`` and overlaps the one before it; the overlap is
+computed twice, and the later block's values are kept. Only first-order schemes are blocked; a second-order reconstruction reads a wider stencil and its pair geometry, and is
 evaluated over the whole set (``Model.tendency``).
 """
 
@@ -47,7 +47,7 @@ from ._errors import JaxsphError
 from ._stored import stored_then
 from .operators import PairOperator
 
-#: particles per block where blocking is automatic: 10 000-20 000 ran fastest at N = 1e6
+#: the largest block where blocking is automatic: 10 000-20 000 particles ran fastest at N = 1e6
 #: (wb, one thread: 2 500 -> 36, 5 000 -> 39, 10 000 -> 48, 20 000 -> 49, 50 000 -> 45, 100 000 -> 38 M/s)
 DEFAULT_BLOCK = 16_384
 #: ``block="auto"`` blocks sets of at least this many interior particles
@@ -94,10 +94,20 @@ class Blocks:
         return jax.lax.fori_loop(0, starts.shape[0], body, empty)
 
 
+def even_size(n: int, largest: int = DEFAULT_BLOCK) -> int:
+    """The size of ``ceil(n / largest)`` nearly equal blocks covering ``n`` particles, so that the
+    last block overlaps its predecessor by less than the block count (at N = 1e5, blocks of
+    16 384 recomputed 15 % of the particles and ran 38-47 M/s, blocks of 14 286 ran 57-59, on
+    the same minutes, one thread)."""
+    count = -(-n // largest)
+    return -(-n // count)
+
+
 def check_block(block, n: int, order: int, scheme) -> Blocks | None:
     """The blocking of a model of ``n`` interior particles with ``scheme`` (a
-    :class:`jaxsph.schemes.Scheme`): ``"auto"`` (blocks of :data:`DEFAULT_BLOCK` for first-order
-    models of at least :data:`AUTO_FROM` particles whose scheme allows blocks), ``None`` (one
+    :class:`jaxsph.schemes.Scheme`): ``"auto"`` (nearly equal blocks of at most
+    :data:`DEFAULT_BLOCK` particles, :func:`even_size`, for first-order models of at least
+    :data:`AUTO_FROM` particles whose scheme allows blocks), ``None`` (one
     evaluation over the whole set), or a block size in particles (first order only, at most
     ``n``).
 
@@ -111,7 +121,7 @@ def check_block(block, n: int, order: int, scheme) -> Blocks | None:
     if isinstance(block, str):
         if block != "auto":
             raise JaxsphError(f"block must be 'auto', None or a positive number of particles, got {block!r}")
-        return Blocks(DEFAULT_BLOCK) if order == 1 and scheme.blocks and n >= AUTO_FROM else None
+        return Blocks(even_size(n)) if order == 1 and scheme.blocks and n >= AUTO_FROM else None
     if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
         raise JaxsphError(f"block must be 'auto', None or a positive number of particles, got {block!r}")
     if not scheme.blocks:

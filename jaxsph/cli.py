@@ -115,7 +115,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--dtype", default="float64")
     run.add_argument("--block", default="auto",
                      help="particles per block of the first-order pair sums: auto (default: blocks of "
-                          "16384 from 65536 particles on), none, or a number; see jaxsph.blocks")
+                          "at most 16384 from 65536 particles on), none, or a number; see jaxsph.blocks")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--threads", default="auto", help=THREADS_HELP)
 
