@@ -9,7 +9,7 @@ Configuration (issue 2): first order, explicit Euler, CFL step recomputed every 
 l = 1.3 dx, HLL, scene ``dam-stoker`` (walls), float64 unless ``--dtype float32``. A rollout is
 a ``lax.scan`` of a fixed number of steps, compiled once (compile time reported separately)
 and timed warm as the best of ``--repeats`` runs. particle-updates/s = N * steps / wall seconds.
-``--block`` is passed to ``setup`` (default "auto": blocks of at most 16 384 particles from 65 536 on,
+``--block`` is passed to ``setup`` (default "auto": blocks of at most 16 384 particles from 250 000 on,
 :mod:`jaxsph.blocks`; "none" evaluates the whole set at once); the "block" column says what a row
 ran with.
 
@@ -17,7 +17,8 @@ Every row runs in its own process, so that its peak memory can be read and its c
 set: "1" pins the process to CPU 0 before JAX starts (XLA then makes a one-thread pool),
 "2" leaves both (XLA's pool of two threads splits large kernels over them and runs independent
 kernels side by side), "auto" leaves both with the pool :func:`jaxsph.threads.threads_for`
-chooses for the row's N (one thread below 300 000 particles; for an ensemble, N times members).
+chooses for the row's N (one thread below 300 000 particles or where the model is evaluated in
+blocks; for an ensemble, N times members).
 
 Tables:
 1. schemes x N x cores: compile s, run s, M updates/s, peak resident memory per particle
@@ -55,11 +56,12 @@ def child(spec: dict) -> dict:
     import time
 
     import jaxsph  # starts no JAX backend, so host_devices and host_threads may still act
-    from jaxsph.threads import available_cores, threads_for
+    from jaxsph.threads import available_cores, blocked_forward, threads_for
 
     if not gpu:
         size = spec["n"] * max(spec.get("members", 0), 1)
-        spec["threads"] = threads_for(size) if spec["cores"] == "auto" else available_cores()
+        blocked = blocked_forward(spec["n"], spec["scheme"], block=spec.get("block", "auto"))
+        spec["threads"] = threads_for(size, blocked=blocked) if spec["cores"] == "auto" else available_cores()
         jaxsph.host_threads(spec["threads"])
 
     if spec.get("devices", 1) > 1:

@@ -368,7 +368,7 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
     for the schemes that have a second order (wb, hydrostatic, fv, naive). ``block`` ("auto",
     ``None`` or a number of particles) evaluates a first-order scheme block by block over the
     particles, which keeps its intermediate arrays in the caches on large sets (``"auto"``:
-    nearly equal blocks of at most 16 384 from 65 536 interior particles on; :mod:`jaxsph.blocks`).
+    nearly equal blocks of at most 16 384 from 250 000 interior particles on; :mod:`jaxsph.blocks`).
     """
     scene = get_scene(scene)
     reconstruction = check_order(get_scheme(scheme), order, limiter)

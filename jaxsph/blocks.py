@@ -19,9 +19,10 @@ over the particles (:mod:`jaxsph._stored`). Over a million particles those array
 memory, and one ``wb`` step moved about 860 bytes per particle (issue 11's note of 2026-12-21).
 Over a block of at most 16 384 particles they stay in the caches (the 2-core development
 machine: 1 MiB L2 per core, 32 MiB L3), and only the block's inputs and the tendency travel to
-and from memory. Measured there, one thread, ``wb`` on dam-stoker, float64: 24 -> 48 M
-particle-updates/s at N = 1e6 and 56 -> 68 at N = 1e5 (``benchmarks/throughput.py`` has the
-full table).
+and from memory. Measured there, one thread, dam-stoker, float64, alternated processes: ``wb``
+26-31 -> 38-42 M particle-updates/s at N = 1e6, ``fv`` 30-40 -> 47-62. Below about 2e5
+particles the whole set's arrays are served well enough by the 32 MiB L3 that the blocks'
+loop costs more than it saves (``fv`` at 1e5: 107-112 -> 73-75), hence :data:`AUTO_FROM`.
 
 Each window is handed to the scheme through :func:`jaxsph._stored.stored_then`, with the loop
 index as the probe: the windows are stored before the scheme reads them. Without that boundary
@@ -31,8 +32,9 @@ counter, which ``vmap`` does not batch, so the boundary also holds for ensembles
 
 ``poster`` is never blocked (:func:`check_block`). Where the set is not a whole number of
 blocks, the last block starts at ``N - B`` and overlaps the one before it; the overlap is
-computed twice, and the later block's values are kept. Only first-order schemes are blocked; a second-order reconstruction reads a wider stencil and its pair geometry, and is
-evaluated over the whole set (``Model.tendency``).
+computed twice, and the later block's values are kept. Only first-order schemes are blocked;
+a second-order reconstruction reads a wider stencil and its pair geometry, and is evaluated
+over the whole set (``Model.tendency``).
 """
 
 from __future__ import annotations
@@ -50,8 +52,11 @@ from .operators import PairOperator
 #: the largest block where blocking is automatic: 10 000-20 000 particles ran fastest at N = 1e6
 #: (wb, one thread: 2 500 -> 36, 5 000 -> 39, 10 000 -> 48, 20 000 -> 49, 50 000 -> 45, 100 000 -> 38 M/s)
 DEFAULT_BLOCK = 16_384
-#: ``block="auto"`` blocks sets of at least this many interior particles
-AUTO_FROM = 4 * DEFAULT_BLOCK
+#: ``block="auto"`` blocks sets of at least this many interior particles. Alternated one-thread
+#: runs on dam-stoker (2026-12-21, M particle-updates/s, whole set -> blocks): wb 60-68 -> 42-57
+#: at 1e5, 39-45 -> 49-56 at 2e5, 28 -> 45-47 at 3e5, 26-31 -> 38-42 at 1e6; fv 107-112 -> 73-75
+#: at 1e5, 67-72 -> 58-62 at 2e5, 39-62 -> 71-77 at 3e5, 30-40 -> 47-62 at 1e6
+AUTO_FROM = 250_000
 
 
 @dataclass(frozen=True)

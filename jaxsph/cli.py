@@ -57,15 +57,16 @@ THREADS_HELP = ("threads of XLA's CPU pool: a number, or auto (default: one thre
                 "where hand-offs between threads cost more than they save; see jaxsph.threads)")
 
 
-def _choose_threads(option: str, n_particles: int) -> None:
+def _choose_threads(option: str, n_particles: int, blocked: bool = False) -> None:
     """Size XLA's CPU thread pool for this command (before anything starts JAX's backend).
-    ``auto`` is :func:`jaxsph.threads.threads_for`; it is skipped where a backend already runs
-    (``main`` called from a program that uses JAX), an explicit count is not."""
+    ``auto`` is :func:`jaxsph.threads.threads_for` (``blocked``: the run's model is evaluated in
+    blocks); it is skipped where a backend already runs (``main`` called from a program that
+    uses JAX), an explicit count is not."""
     from .threads import backend_started, host_threads, threads_for
 
     if option == "auto":
-        if not backend_started():
-            host_threads(threads_for(max(int(n_particles), 1)))  # a bad N is refused later, by name
+        if not backend_started():  # a bad N is refused later, by name
+            host_threads(threads_for(max(int(n_particles), 1), blocked=blocked))
         return
     host_threads(option)
 
@@ -115,7 +116,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--dtype", default="float64")
     run.add_argument("--block", default="auto",
                      help="particles per block of the first-order pair sums: auto (default: blocks of "
-                          "at most 16384 from 65536 particles on), none, or a number; see jaxsph.blocks")
+                          "at most 16384 from 250000 particles on), none, or a number; see jaxsph.blocks")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--threads", default="auto", help=THREADS_HELP)
 
@@ -326,7 +327,10 @@ def main(argv=None) -> int:
         if args.command == "list":
             print(_listing())
         elif args.command == "run":
-            _choose_threads(args.threads, args.particles)
+            from .threads import blocked_forward
+
+            blocked = blocked_forward(args.particles, args.scheme, args.order, args.limiter, _block(args.block))
+            _choose_threads(args.threads, args.particles, blocked)
             _run(args)
         elif args.command == "study":
             return _study(args)

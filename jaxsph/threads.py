@@ -16,7 +16,11 @@ differ by 10-40 % there:
   and nothing on the other;
 * gradients (2 000 Euler steps): one thread was faster at N = 1 000 and 3 000 (0.19-0.31 s
   against 0.21-0.43 s at 1 000, 7 and 10 runs), two threads at N = 10 000 (2.4-2.5 s against
-  3.3 s).
+  3.3 s);
+* forward runs of models evaluated in blocks (:mod:`jaxsph.blocks`, from N = 250 000 on): one
+  thread was faster for wb, hydrostatic, fv and naive at N = 1e5 and 1e6 (wb 43.3 against 37.9
+  M/s at 1e6, naive 50.1 against 22.5; 2026-12-21, ``benchmarks/throughput.py``), and
+  ``hydrodynamic`` within noise (1.02-1.2x for two threads), so a blocked forward run gets one.
 
 Nothing here runs on import. :func:`host_threads` sets ``NPROC`` and only works before the first
 JAX array is made; the command line (``jaxsph run --threads``) and the benchmark scripts call it
@@ -43,15 +47,33 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-def threads_for(n_particles: int, *, gradient: bool = False) -> int:
+def threads_for(n_particles: int, *, gradient: bool = False, blocked: bool = False) -> int:
     """The thread count for a process that runs problems of ``n_particles`` interior particles:
     1 below :data:`FORWARD_ONE_THREAD_BELOW` (``gradient=True``: below
-    :data:`GRADIENT_ONE_THREAD_BELOW`), else every available core."""
+    :data:`GRADIENT_ONE_THREAD_BELOW`), else every available core. ``blocked=True`` (a forward
+    run of a model evaluated in blocks, :mod:`jaxsph.blocks`): 1, since its kernels are
+    block-sized; see :func:`blocked_forward`."""
     n_particles = int(n_particles)
     if n_particles < 1:
         raise JaxsphError(f"threads_for needs a positive particle count, got {n_particles}")
+    if blocked and not gradient:
+        return 1
     below = GRADIENT_ONE_THREAD_BELOW if gradient else FORWARD_ONE_THREAD_BELOW
     return 1 if n_particles < below else available_cores()
+
+
+def blocked_forward(n_particles: int, scheme="wb", order=1, limiter="minmod", block="auto") -> bool:
+    """Whether a model of these options is evaluated in blocks (:func:`jaxsph.blocks.check_block`),
+    decided without starting JAX; ``False`` for options that ``setup`` will refuse by name."""
+    from .blocks import check_block
+    from .model import check_order
+    from .schemes import get_scheme
+
+    try:
+        scheme = get_scheme(scheme)
+        return check_block(block, int(n_particles), check_order(scheme, order, limiter).order, scheme) is not None
+    except (JaxsphError, ValueError, TypeError):
+        return False
 
 
 def check_threads(count) -> int:

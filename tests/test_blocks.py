@@ -130,9 +130,9 @@ WB, POSTER = get_scheme("wb"), get_scheme("poster")
 
 
 def test_auto_blocks_large_first_order_sets_only():
-    assert check_block("auto", AUTO_FROM, 1, WB) == Blocks(DEFAULT_BLOCK)  # 4 blocks exactly
-    assert check_block("auto", 100_000, 1, WB) == Blocks(14_286)  # 7 blocks, 2 particles overlap
-    assert check_block("auto", 10**6, 1, WB) == Blocks(15_625)
+    assert check_block("auto", 16 * DEFAULT_BLOCK, 1, WB) == Blocks(DEFAULT_BLOCK)  # 16 blocks exactly
+    assert check_block("auto", 300_000, 1, WB) == Blocks(15_790)  # 19 blocks, 10 particles overlap
+    assert check_block("auto", 10**6, 1, WB) == Blocks(16_130)  # 62 blocks
     assert check_block("auto", AUTO_FROM - 1, 1, WB) is None
     assert check_block("auto", 10 * AUTO_FROM, 2, WB) is None
     assert check_block("auto", 10 * AUTO_FROM, 1, POSTER) is None

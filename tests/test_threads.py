@@ -8,8 +8,9 @@ import textwrap
 import pytest
 
 from jaxsph import JaxsphError
+from jaxsph.blocks import AUTO_FROM
 from jaxsph.threads import (FORWARD_ONE_THREAD_BELOW, GRADIENT_ONE_THREAD_BELOW, available_cores,
-                            check_threads, threads_for)
+                            blocked_forward, check_threads, threads_for)
 
 
 def test_small_problems_get_one_thread_and_large_ones_every_core():
@@ -18,6 +19,20 @@ def test_small_problems_get_one_thread_and_large_ones_every_core():
     assert threads_for(GRADIENT_ONE_THREAD_BELOW - 1, gradient=True) == 1
     assert threads_for(GRADIENT_ONE_THREAD_BELOW, gradient=True) == available_cores()
     assert GRADIENT_ONE_THREAD_BELOW < FORWARD_ONE_THREAD_BELOW  # a gradient has more to share out
+
+
+def test_blocked_forward_runs_get_one_thread():
+    """Models evaluated in blocks (jaxsph.blocks) run block-sized kernels: one thread forward,
+    the usual choice for gradients."""
+    big = 10 * FORWARD_ONE_THREAD_BELOW
+    assert threads_for(big, blocked=True) == 1
+    assert threads_for(big, gradient=True, blocked=True) == available_cores()
+    assert blocked_forward(AUTO_FROM) and blocked_forward(big, "fv")
+    assert not blocked_forward(AUTO_FROM - 1)
+    assert not blocked_forward(big, "poster")  # never blocked
+    assert not blocked_forward(big, order=2)
+    assert not blocked_forward(big, block=None)
+    assert not blocked_forward(big, "no-such-scheme")  # refused later, by setup
 
 
 @pytest.mark.parametrize("bad", [0, -3, "two", "", 1.5, True, None])
