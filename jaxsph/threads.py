@@ -20,7 +20,8 @@ differ by 10-40 % there:
 * forward runs of models evaluated in blocks (:mod:`jaxsph.blocks`, from N = 250 000 on): one
   thread was faster for wb, hydrostatic, fv and naive at N = 1e5 and 1e6 (wb 43.3 against 37.9
   M/s at 1e6, naive 50.1 against 22.5; 2026-12-21, ``benchmarks/throughput.py``), and
-  ``hydrodynamic`` within noise (1.02-1.2x for two threads), so a blocked forward run gets one.
+  ``hydrodynamic`` 1.02-1.25x faster with two threads in two runs at 1e6, so a blocked forward
+  run gets one (the choice does not know the scheme; ``--threads 2`` for ``hydrodynamic``).
 
 Nothing here runs on import. :func:`host_threads` sets ``NPROC`` and only works before the first
 JAX array is made; the command line (``jaxsph run --threads``) and the benchmark scripts call it

@@ -74,6 +74,17 @@ def test_blocked_tendency_is_the_whole_sets_to_round_off(scheme, scene, jitter):
     assert_round_off(moved_b, moved_w)
 
 
+def test_blocked_tendency_in_float32():
+    """float32: the same agreement, in units of float32's eps."""
+    p = jaxsph.setup("thacker", N, scheme="wb", jitter=0.3, seed=4, dtype="float32")
+    (rest_b, moved_b), (rest_w, moved_w) = tendencies(p)
+    for blocked, whole in ((rest_b, rest_w), (moved_b, moved_w)):
+        for b, w in zip(blocked, whole):
+            assert b.dtype == jnp.float32
+            scale = float(jnp.max(jnp.abs(w)))
+            np.testing.assert_allclose(b, w, rtol=0, atol=4 * float(np.finfo(np.float32).eps) * scale)
+
+
 @pytest.mark.parametrize("scene,jitter", [("lake-emerged", 0.4), ("lake-step", 0.3)])
 def test_blocked_lake_at_rest_is_exact(scene, jitter):
     """wb keeps lakes at rest exactly in blocks too: equal free surfaces give exact zeros in
@@ -85,10 +96,10 @@ def test_blocked_lake_at_rest_is_exact(scene, jitter):
 
 
 def test_blocked_rollout_agrees_with_the_whole_sets():
-    """20 Euler steps with the CFL step on Thacker's bowl (jittered): the same states and times
+    """20 SSP-RK3 steps with the CFL step on Thacker's bowl (jittered): the same states and times
     to round-off (8 eps times the largest value)."""
     p = jaxsph.setup("thacker", N, scheme="wb", jitter=0.3, seed=4)
-    b, w = (replace(p, model=m).rollout(20) for m in blocked_and_whole(p))
+    b, w = (replace(p, model=m).rollout(20, integrator="ssprk3") for m in blocked_and_whole(p))
     for x, y in ((b.state.h, w.state.h), (b.state.q, w.state.q), (b.t, w.t)):
         np.testing.assert_allclose(x, y, rtol=0, atol=8 * EPS * float(jnp.max(jnp.abs(y))))
 
