@@ -95,7 +95,8 @@ class Blocks:
             values = stored_then(evaluate, window(start), start.astype(h.dtype))
             return tuple(jax.lax.dynamic_update_slice(o, v, (start,)) for o, v in zip(out, values))
 
-        empty = tuple(jnp.zeros(n, h.dtype) for _ in range(3))
+        # the dtypes the scheme gives (h, q and Z may differ in dtype inside a user's trace)
+        empty = tuple(jnp.zeros(n, v.dtype) for v in jax.eval_shape(evaluate, window(starts[0])))
         return jax.lax.fori_loop(0, starts.shape[0], body, empty)
 
 

@@ -36,7 +36,7 @@ def blocked_and_whole(problem):
 
 def moved_state(problem):
     """The initial state with a discharge, so that every wet pair has a flux."""
-    x = jnp.asarray(problem.model.particles.x)
+    x = jnp.asarray(problem.model.particles.x, problem.model.dtype)
     h = problem.state0.h
     return State(h, problem.state0.q + 0.3 * h * jnp.sin(x / x[-1] * 7.0))
 
