@@ -30,7 +30,8 @@ XLA fuses the dynamic slices into every kernel of the scheme, whose loops then d
 (``fv`` and ``hydrostatic`` ran at half the unblocked speed). The predicate comes from the loop
 counter, which ``vmap`` does not batch, so the boundary also holds for ensembles.
 
-``poster`` is never blocked (:func:`check_block`). Where the set is not a whole number of
+``poster`` is never blocked, nor is a scheme of your own unless its ``Scheme.blocks`` says so,
+and ``"auto"`` blocks on the CPU backend only (:func:`check_block`). Where the set is not a whole number of
 blocks, the last block starts at ``N - B`` and overlaps the one before it; the overlap is
 computed twice, and the later block's values are kept. Only first-order schemes are blocked;
 a second-order reconstruction reads a wider stencil and its pair geometry, and is evaluated
@@ -64,6 +65,10 @@ class Blocks:
     """Evaluate a first-order tendency in blocks of ``size`` interior particles."""
 
     size: int
+
+    def __post_init__(self):
+        if isinstance(self.size, bool) or not isinstance(self.size, (int, np.integer)) or self.size < 1:
+            raise JaxsphError(f"a block must hold a positive number of particles, got {self.size!r}")
 
     def starts(self, n: int) -> np.ndarray:
         """First interior particle of each block: ``0, B, 2B, ...`` and ``N - B`` for the last
@@ -109,7 +114,7 @@ def even_size(n: int, largest: int = DEFAULT_BLOCK) -> int:
     return -(-n // count)
 
 
-def check_block(block, n: int, order: int, scheme) -> Blocks | None:
+def check_block(block, n: int, order: int, scheme, on_cpu: bool = True) -> Blocks | None:
     """The blocking of a model of ``n`` interior particles with ``scheme`` (a
     :class:`jaxsph.schemes.Scheme`): ``"auto"`` (nearly equal blocks of at most
     :data:`DEFAULT_BLOCK` particles, :func:`even_size`, for first-order models of at least
@@ -117,7 +122,12 @@ def check_block(block, n: int, order: int, scheme) -> Blocks | None:
     evaluation over the whole set), or a block size in particles (first order only, at most
     ``n``).
 
-    ``poster`` does not allow blocks: its flat wet regions on the lattice are exactly at rest
+    ``on_cpu=False`` (JAX's default backend is a GPU or another accelerator): ``"auto"`` gives
+    ``None``. Blocking is a measure for CPU caches, measured on a CPU only; on a GPU the loop
+    would run the blocks one after another.
+
+    Schemes allow blocks by :attr:`jaxsph.schemes.Scheme.blocks` (opt-in: a scheme of your own
+    is evaluated whole unless it says otherwise). ``poster`` does not allow blocks: its flat wet regions on the lattice are exactly at rest
     only where XLA fuses its pair terms into its sums over the whole set, and in blocks they
     read ``dq = 4.4e-17`` (``tests/test_poster.py``)."""
     if isinstance(block, Blocks):
@@ -127,12 +137,13 @@ def check_block(block, n: int, order: int, scheme) -> Blocks | None:
     if isinstance(block, str):
         if block != "auto":
             raise JaxsphError(f"block must be 'auto', None or a positive number of particles, got {block!r}")
-        return Blocks(even_size(n)) if order == 1 and scheme.blocks and n >= AUTO_FROM else None
+        return Blocks(even_size(n)) if on_cpu and order == 1 and scheme.blocks and n >= AUTO_FROM else None
     if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
         raise JaxsphError(f"block must be 'auto', None or a positive number of particles, got {block!r}")
     if not scheme.blocks:
-        raise JaxsphError(f"scheme {scheme.name!r} is not evaluated in blocks (its exact flat lakes need "
-                          "one evaluation over the whole set); use block=None or 'auto'")
+        raise JaxsphError(f"scheme {scheme.name!r} is not evaluated in blocks (Scheme.blocks is False; "
+                          "poster's exact flat lakes need one evaluation over the whole set); use "
+                          "block=None or 'auto'")
     if order != 1:
         raise JaxsphError("block: only first-order models are evaluated in blocks (a second-order "
                           "reconstruction reads a wider stencil); use block=None or 'auto'")

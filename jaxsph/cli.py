@@ -163,7 +163,7 @@ def _block(text: str):
     text = str(text).strip().lower()
     if text in ("auto", "none"):
         return None if text == "none" else "auto"
-    if not text.isdigit():
+    if not (text.isascii() and text.isdigit() and int(text) > 0):
         raise JaxsphError(f"--block must be auto, none or a positive number of particles, got {text!r}")
     return int(text)
 

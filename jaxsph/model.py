@@ -272,7 +272,7 @@ class Model:
     def tendency(self, state: State, frozen: Frozen, t=0.0) -> Tendency:
         """``dh/dt``, ``dq/dt`` (plus a friction damping rate, if declared) and the CFL rate at
         the interior particles, at time ``t``. With :attr:`blocks` the scheme runs block by block
-        over the particles (:mod:`jaxsph.blocks`: the same values, bit for bit)."""
+        over the particles (:mod:`jaxsph.blocks`: the same values to round-off)."""
         if self.blocks is not None and self.reconstruction.order == 1:
             h_ext, q_ext = self.extend(state)
             k = Tendency(*self.blocks.tendency(self._scheme_on_window, h_ext, q_ext,
@@ -414,12 +414,14 @@ def make_model(
     :func:`default_weights`. ``correction`` ("m1" or "none") applies to kernel-gradient weights.
     ``order`` 2 reconstructs the pair states with ``limiter`` (:mod:`jaxsph.reconstruction`).
     ``block`` ("auto", ``None`` or a number of particles) evaluates a first-order scheme block by
-    block over the particles (:mod:`jaxsph.blocks`; the same values, faster on large sets).
+    block over the particles (:mod:`jaxsph.blocks`; the same values to round-off, faster on large
+    sets on a CPU; ``"auto"`` blocks on the CPU backend only).
     """
     effects = check_effects(effects)
     scheme = get_scheme(scheme)
     reconstruction = check_order(scheme, order, limiter)
-    blocks = check_block(block, particles.n, reconstruction.order, scheme)
+    blocks = check_block(block, particles.n, reconstruction.order, scheme,
+                         on_cpu=jax.default_backend() == "cpu")
     kernel = get_kernel(kernel)
     dtype = get_dtype(dtype)
     check_pair(left, right)

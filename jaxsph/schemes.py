@@ -682,25 +682,28 @@ class Scheme:
     share: Callable | None = None  # (fields, operator, g) -> per-particle reconstruction share
     orders: tuple = (1, 2)  # spatial orders it supports (2: tendency(..., pairs) takes
     #                         the midpoint states of jaxsph.reconstruction.Muscl)
-    blocks: bool = True  # may be evaluated block by block over the particles (jaxsph.blocks)
+    blocks: bool = False  # may be evaluated block by block over the particles (jaxsph.blocks):
+    #                       only schemes whose tendency at a particle reads nothing beyond its
+    #                       stencil, and whose exactness survives (poster's does not)
 
 
 SCHEMES = {
     "wb": Scheme("wb", wb, KernelGradients(),
-                 "well balanced on any particle set (wet/dry too); mass conservative"),
+                 "well balanced on any particle set (wet/dry too); mass conservative", blocks=True),
     "poster": Scheme("poster", poster, KernelGradients(),
                      "the poster's source term; balanced where Xbar exists (lattice), not on disordered particles",
-                     datum_free=False, orders=(1,), blocks=False),  # exact flat lakes need whole-set fusion
+                     datum_free=False, orders=(1,)),  # not blocked: exact flat lakes need whole-set fusion
     "naive": Scheme("naive", naive, KernelGradients(),
-                    "physical HLL + pointwise source; not well balanced (error O(dx))"),
+                    "physical HLL + pointwise source; not well balanced (error O(dx))", blocks=True),
     "hydrostatic": Scheme("hydrostatic", hydrostatic, KernelGradients(),
-                          "Audusse hydrostatic reconstruction per pair; well balanced, mass conservative"),
+                          "Audusse hydrostatic reconstruction per pair; well balanced, mass conservative",
+                          blocks=True),
     "hydrodynamic": Scheme("hydrodynamic", hydrodynamic, KernelGradients(),
                            "fully well balanced: moving steady states (constant q and Bernoulli head) "
                            "exact; hydrostatic near Fr = 1 and at fronts; mass conservative",
-                           share=hydrodynamic_pairs, orders=(1,)),
+                           share=hydrodynamic_pairs, orders=(1,), blocks=True),
     "fv": Scheme("fv", hydrostatic, Voronoi(),
-                 "first-order finite volumes + hydrostatic reconstruction on the Voronoi cells"),
+                 "first-order finite volumes + hydrostatic reconstruction on the Voronoi cells", blocks=True),
 }
 DEFAULT_SCHEME = "wb"
 
@@ -714,7 +717,7 @@ def wb_autodiff(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
 
 #: ``setup(..., scheme=WB_AUTODIFF)``: the ``wb`` scheme for forward-mode derivatives
 WB_AUTODIFF = Scheme("wb", wb_autodiff, KernelGradients(), SCHEMES["wb"].summary
-                     + " (JAX's own derivatives: forward mode works)")
+                     + " (JAX's own derivatives: forward mode works)", blocks=True)
 
 
 def get_scheme(name: str | Scheme) -> Scheme:

@@ -60,7 +60,7 @@ def assert_round_off(blocked, whole, factor=4):
 CASES = [
     ("wb", "thacker", 0.0), ("wb", "bump-subcritical", 0.3), ("wb", "simple-wave", 0.0),
     ("fv", "thacker", 0.3), ("hydrostatic", "macdonald-trans", 0.3),
-    ("hydrodynamic", "bump-transcritical", 0.3), ("naive", "thacker", 0.3),
+    ("hydrodynamic", "bump-transcritical", 0.0), ("naive", "thacker", 0.3),
 ]
 
 
@@ -149,6 +149,12 @@ def test_auto_blocks_large_first_order_sets_only():
     assert check_block("auto", 10 * AUTO_FROM, 1, POSTER) is None
     assert check_block(None, 10 * AUTO_FROM, 1, WB) is None
     assert check_block(500, 1000, 1, WB) == Blocks(500)
+    assert check_block("auto", 10 * AUTO_FROM, 1, WB, on_cpu=False) is None  # a CPU-cache measure
+    own = jaxsph.schemes.Scheme("mine", WB.tendency, WB.weights, "a scheme of one's own")
+    assert own.blocks is False  # opt-in: a scheme of one's own is evaluated whole
+    assert check_block("auto", 10 * AUTO_FROM, 1, own) is None
+    with pytest.raises(JaxsphError, match="positive number of particles"):
+        Blocks(0)
 
 
 @pytest.mark.parametrize("block,n,order,scheme,message", [
@@ -175,5 +181,6 @@ def test_setup_and_cli_take_the_block():
     from jaxsph.cli import _block
 
     assert (_block("auto"), _block("none"), _block("4096")) == ("auto", None, 4096)
-    with pytest.raises(JaxsphError, match="--block"):
-        _block("-3")
+    for bad in ("-3", "0", "\u00b2", "1e5"):
+        with pytest.raises(JaxsphError, match="--block"):
+            _block(bad)
