@@ -371,7 +371,8 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
     nearly equal blocks of at most 16 384 from 250 000 interior particles on; :mod:`jaxsph.blocks`).
     """
     scene = get_scene(scene)
-    reconstruction = check_order(get_scheme(scheme), order, limiter)
+    scheme_value = get_scheme(scheme)
+    reconstruction = check_order(scheme_value, order, limiter)
     get_kernel(kernel)
     dtype = get_dtype(dtype)
     if correction not in CORRECTIONS:
@@ -394,7 +395,7 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
             raise JaxsphError(f"the particles cover {particles.domain}, not the scene's domain "
                               f"{tuple(float(v) for v in scene.domain)}")
         n_particles = particles.n
-    check_block(block, n_particles, reconstruction.order, get_scheme(scheme))
+    check_block(block, n_particles, reconstruction.order, scheme_value)
     check_memory(n_particles, _planned_weights(scheme, weights, jitter, particles), kernel, max_ratio)
     if particles is None:
         particles = make_particles(scene, n_particles, jitter, seed)

@@ -11,8 +11,9 @@ the scalar remainder of the loop over its block, and the two can contract a mult
 differently (measured: most outputs bitwise equal, the largest difference 2.8e-17 in ``dh`` of
 wb and 8.9e-16 in ``dq`` of naive, both below ``eps`` times the largest value). Equal free
 surfaces give exact zeros however the compiler contracts (:func:`jaxsph.schemes._pair_fluxes`),
-so lakes at rest stay exactly at rest (``tests/test_blocks.py``, which also checks every scheme,
-every boundary type, wet/dry beds, jittered particles, rollouts, gradients and ``vmap``).
+so lakes at rest stay exactly at rest (``tests/test_blocks.py``, which also checks wb, fv,
+hydrostatic and naive, every boundary type, wet/dry beds, jittered particles, a rollout, a
+gradient and ``vmap``; ``hydrodynamic`` passed the whole suite run with blocks forced).
 
 Why: XLA's CPU backend computes each stored intermediate array of the scheme in its own loop
 over the particles (:mod:`jaxsph._stored`). Over a million particles those arrays live in main
@@ -31,8 +32,8 @@ XLA fuses the dynamic slices into every kernel of the scheme, whose loops then d
 counter, which ``vmap`` does not batch, so the boundary also holds for ensembles.
 
 ``poster`` is never blocked, nor is a scheme of your own unless its ``Scheme.blocks`` says so,
-and ``"auto"`` blocks on the CPU backend only (:func:`check_block`). Where the set is not a whole number of
-blocks, the last block starts at ``N - B`` and overlaps the one before it; the overlap is
+and ``"auto"`` blocks on the CPU backend only (:func:`check_block`). Where the set is not a
+whole number of blocks, the last block starts at ``N - B`` and overlaps the one before it; the overlap is
 computed twice, and the later block's values are kept. Only first-order schemes are blocked;
 a second-order reconstruction reads a wider stencil and its pair geometry, and is evaluated
 over the whole set (``Model.tendency``).
@@ -127,8 +128,8 @@ def check_block(block, n: int, order: int, scheme, on_cpu: bool = True) -> Block
     would run the blocks one after another.
 
     Schemes allow blocks by :attr:`jaxsph.schemes.Scheme.blocks` (opt-in: a scheme of your own
-    is evaluated whole unless it says otherwise). ``poster`` does not allow blocks: its flat wet regions on the lattice are exactly at rest
-    only where XLA fuses its pair terms into its sums over the whole set, and in blocks they
+    is evaluated whole unless it says otherwise). ``poster`` does not allow blocks: its flat wet
+    regions on the lattice are exactly at rest only where XLA fuses its pair terms into its sums over the whole set, and in blocks they
     read ``dq = 4.4e-17`` (``tests/test_poster.py``)."""
     if isinstance(block, Blocks):
         block = block.size
