@@ -133,7 +133,10 @@ def check_block(block, n: int, order: int, scheme, on_cpu: bool = True) -> Block
     would run the blocks one after another.
 
     Schemes allow blocks by :attr:`jaxsph.schemes.Scheme.blocks` (opt-in: a scheme of your own
-    is evaluated whole unless it says otherwise). ``poster`` does not allow blocks: its flat wet
+    is evaluated whole unless it says otherwise), and not where the scheme's forward pass is
+    :mod:`jaxsph.native`'s kernel (:attr:`jaxsph.schemes.Scheme.native`), which takes the
+    particles tile by tile itself (at N = 1e6 ``wb`` ran 61 M/s whole against 41 in blocks, one
+    thread). ``poster`` does not allow blocks: its flat wet
     regions on the lattice are exactly at rest only where XLA fuses its pair terms into its sums over the whole set, and in blocks they
     read ``dq = 4.4e-17`` (``tests/test_poster.py``)."""
     if isinstance(block, Blocks):
@@ -143,7 +146,10 @@ def check_block(block, n: int, order: int, scheme, on_cpu: bool = True) -> Block
     if isinstance(block, str):
         if block != "auto":
             raise JaxsphError(f"block must be 'auto', None or a positive number of particles, got {block!r}")
-        return Blocks(even_size(n)) if on_cpu and order == 1 and scheme.blocks and n >= AUTO_FROM else None
+        from . import native
+
+        auto = on_cpu and order == 1 and scheme.blocks and n >= AUTO_FROM and not native.runs(scheme)
+        return Blocks(even_size(n)) if auto else None
     if not is_particle_count(block):
         raise JaxsphError(f"block must be 'auto', None or a positive number of particles, got {block!r}")
     if not scheme.blocks:

@@ -304,9 +304,10 @@ def _calm(f: Fields, film) -> Fields:
     return f._replace(h=jnp.where(film, 1.0, f.h), H=jnp.where(film, f.Z + 1.0, f.H))
 
 
-def wb(f: Fields, op: PairOperator, g, flux, pairs=None, custom_adjoint=True) -> Tendency:
+def wb(f: Fields, op: PairOperator, g, flux, pairs=None, custom_adjoint=True, native=True) -> Tendency:
     if custom_adjoint and pairs is None and flux is hll:  # same values; hand-written reverse mode
-        return Tendency(*wb_tendency(f.h, f.q, f.Z, op.right_weighted, op.left_weighted, g))
+        # (native: the forward pass by jaxsph.native's compiled kernel, where it applies)
+        return Tendency(*wb_tendency(f.h, f.q, f.Z, op.right_weighted, op.left_weighted, g, native))
     film = f.h <= FILM_DEPTH
     # no film anywhere: no shoreline pair, and the hydrostatic branch is left out
     return jax.lax.cond(anywhere(film), partial(_wb_sums, True, g, flux),
@@ -687,11 +688,15 @@ class Scheme:
     #                       stencil, and whose exactness survives (poster's does not)
     threads_from: int | None = None  # forward runs of at least this many particles use every
     #                                   core (jaxsph.threads.threads_for); None: the size rule there
+    native: bool = False  # its first-order HLL forward pass is jaxsph.native's compiled kernel
+    #                       where that was built: "auto" then evaluates it whole (no blocks) and
+    #                       gives it every core from jaxsph.native.THREADS_FROM particles on
 
 
 SCHEMES = {
     "wb": Scheme("wb", wb, KernelGradients(),
-                 "well balanced on any particle set (wet/dry too); mass conservative", blocks=True),
+                 "well balanced on any particle set (wet/dry too); mass conservative", blocks=True,
+                 native=True),
     "poster": Scheme("poster", poster, KernelGradients(),
                      "the poster's source term; balanced where Xbar exists (lattice), not on disordered particles",
                      datum_free=False, orders=(1,)),  # not blocked: exact flat lakes need whole-set fusion
@@ -721,6 +726,16 @@ def wb_autodiff(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
 #: ``setup(..., scheme=WB_AUTODIFF)``: the ``wb`` scheme for forward-mode derivatives
 WB_AUTODIFF = Scheme("wb", wb_autodiff, KernelGradients(), SCHEMES["wb"].summary
                      + " (JAX's own derivatives: forward mode works)", blocks=True)
+
+
+def wb_xla(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
+    """:func:`wb` with its forward pass in XLA's code everywhere (never :mod:`jaxsph.native`'s
+    kernel): the reference the kernel is checked against, and the path a GPU takes."""
+    return wb(f, op, g, flux, pairs, native=False)
+
+
+#: ``setup(..., scheme=WB_XLA)``: the ``wb`` scheme without the compiled kernel
+WB_XLA = Scheme("wb", wb_xla, KernelGradients(), SCHEMES["wb"].summary + " (XLA code only)", blocks=True)
 
 
 def get_scheme(name: str | Scheme) -> Scheme:

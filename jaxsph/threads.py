@@ -91,11 +91,14 @@ def blocked_forward(n_particles: int, scheme="wb", order=1, limiter="minmod", bl
 
 def scheme_threads_from(scheme) -> int | None:
     """A scheme's (a name or a :class:`jaxsph.schemes.Scheme`) ``threads_from``, looked up without
-    starting JAX; ``None`` for a name that ``setup`` will refuse."""
+    starting JAX: :data:`jaxsph.native.THREADS_FROM` where its forward pass is the compiled
+    kernel (:func:`jaxsph.native.runs`); ``None`` for a name that ``setup`` will refuse."""
+    from . import native
     from .schemes import get_scheme
 
     try:
-        return get_scheme(scheme).threads_from
+        scheme = get_scheme(scheme)
+        return native.THREADS_FROM if native.runs(scheme) else scheme.threads_from
     except (JaxsphError, ValueError, TypeError):
         return None
 

@@ -75,7 +75,7 @@ def _shift_into(total, values, start: int):
     return total + _pad_at(values, start, total.shape[0])
 
 
-def _forward(h, q, Z, right_weighted, left_weighted, g):
+def _xla_forward(h, q, Z, right_weighted, left_weighted, g):
     from .fluxes import hll
     from .schemes import fields, wb
 
@@ -84,18 +84,33 @@ def _forward(h, q, Z, right_weighted, left_weighted, g):
     return k.dh, k.dq, k.rate
 
 
-@partial(jax.custom_vjp, nondiff_argnums=(5,))
-def wb_tendency(h, q, Z, right_weighted, left_weighted, g):
+def _forward(h, q, Z, right_weighted, left_weighted, g, native):
+    """The XLA code, or with ``native`` the compiled kernel of :mod:`jaxsph.native` wherever no
+    particle is a shoreline film (the XLA code's shoreline branch otherwise)."""
+    from . import native as kernel
+    from .schemes import FILM_DEPTH
+
+    xla = partial(_xla_forward, g=g)
+    if not (native and kernel.applies(h, right_weighted)):
+        return xla(h, q, Z, right_weighted, left_weighted)
+    compiled = partial(kernel.wb_tendency, g=g, fallback=xla)
+    return jax.lax.cond(anywhere(h <= FILM_DEPTH), xla, compiled, h, q, Z, right_weighted, left_weighted)
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(5, 6))
+def wb_tendency(h, q, Z, right_weighted, left_weighted, g, native=True):
     """``(dh, dq, rate)`` of ``wb`` (first order, HLL) over the extended arrays ``h, q, Z`` and
-    the stored pair weights; differentiated by the hand-written backward pass of this module."""
-    return _forward(h, q, Z, right_weighted, left_weighted, g)
+    the stored pair weights; differentiated by the hand-written backward pass of this module.
+    ``native``: evaluate the forward pass with :mod:`jaxsph.native`'s kernel where it applies."""
+    return _forward(h, q, Z, right_weighted, left_weighted, g, native)
 
 
-def _wb_fwd(h, q, Z, right_weighted, left_weighted, g):
-    return _forward(h, q, Z, right_weighted, left_weighted, g), (h, q, Z, right_weighted, left_weighted)
+def _wb_fwd(h, q, Z, right_weighted, left_weighted, g, native):
+    return (_forward(h, q, Z, right_weighted, left_weighted, g, native),
+            (h, q, Z, right_weighted, left_weighted))
 
 
-def _wb_bwd(g, saved, cotangents):
+def _wb_bwd(g, native, saved, cotangents):
     """Where no particle is a film (``h <= FILM_DEPTH``), no pair is a shoreline pair and the
     hydrostatic branch is left out (the same cotangents: that branch only adds zeros there);
     27 % of a gradient at N = 1 000 on bump-subcritical."""

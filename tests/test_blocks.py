@@ -23,7 +23,8 @@ import pytest
 import jaxsph
 from jaxsph import JaxsphError, State
 from jaxsph.blocks import AUTO_FROM, DEFAULT_BLOCK, Blocks, check_block
-from jaxsph.schemes import get_scheme
+from jaxsph import native
+from jaxsph.schemes import WB_XLA, get_scheme
 
 N, BLOCK = 150, 64
 EPS = float(np.finfo(np.float64).eps)
@@ -139,19 +140,23 @@ def test_blocked_members_agree_with_the_whole_sets():
         assert_round_off([v[i] for v in b], [v[i] for v in w])
 
 
-WB, POSTER = get_scheme("wb"), get_scheme("poster")
+WB, POSTER, HYDROSTATIC = get_scheme("wb"), get_scheme("poster"), get_scheme("hydrostatic")
 
 
 def test_auto_blocks_large_first_order_sets_only():
-    assert check_block("auto", 16 * DEFAULT_BLOCK, 1, WB) == Blocks(DEFAULT_BLOCK)  # 16 blocks exactly
-    assert check_block("auto", 300_000, 1, WB) == Blocks(15_790)  # 19 blocks, 10 particles overlap
-    assert check_block("auto", 10**6, 1, WB) == Blocks(16_130)  # 62 blocks
-    assert check_block("auto", AUTO_FROM - 1, 1, WB) is None
-    assert check_block("auto", 10 * AUTO_FROM, 2, WB) is None
+    assert check_block("auto", 16 * DEFAULT_BLOCK, 1, HYDROSTATIC) == Blocks(DEFAULT_BLOCK)  # 16 blocks exactly
+    assert check_block("auto", 300_000, 1, HYDROSTATIC) == Blocks(15_790)  # 19 blocks, 10 particles overlap
+    assert check_block("auto", 10**6, 1, HYDROSTATIC) == Blocks(16_130)  # 62 blocks
+    assert check_block("auto", AUTO_FROM - 1, 1, HYDROSTATIC) is None
+    assert check_block("auto", 10 * AUTO_FROM, 2, HYDROSTATIC) is None
     assert check_block("auto", 10 * AUTO_FROM, 1, POSTER) is None
-    assert check_block(None, 10 * AUTO_FROM, 1, WB) is None
-    assert check_block(500, 1000, 1, WB) == Blocks(500)
-    assert check_block("auto", 10 * AUTO_FROM, 1, WB, on_cpu=False) is None  # a CPU-cache measure
+    assert check_block(None, 10 * AUTO_FROM, 1, HYDROSTATIC) is None
+    assert check_block(500, 1000, 1, HYDROSTATIC) == Blocks(500)
+    assert check_block("auto", 10 * AUTO_FROM, 1, HYDROSTATIC, on_cpu=False) is None  # a CPU-cache measure
+    # wb's forward pass is the compiled kernel, which takes the particles tile by tile itself
+    assert check_block("auto", 10**6, 1, WB) == (None if native.available() else Blocks(16_130))
+    assert check_block("auto", 10**6, 1, WB_XLA) == Blocks(16_130)
+    assert check_block(500, 1000, 1, WB) == Blocks(500)  # asked for, it is still blocked
     own = jaxsph.schemes.Scheme("mine", WB.tendency, WB.weights, "a scheme of one's own")
     assert own.blocks is False  # opt-in: a scheme of one's own is evaluated whole
     assert check_block("auto", 10 * AUTO_FROM, 1, own) is None

@@ -7,8 +7,9 @@ import textwrap
 
 import pytest
 
-from jaxsph import JaxsphError
+from jaxsph import JaxsphError, native
 from jaxsph.blocks import AUTO_FROM
+from jaxsph.schemes import WB_XLA
 from jaxsph.threads import (FORWARD_ONE_THREAD_BELOW, GRADIENT_ONE_THREAD_BELOW, available_cores,
                             blocked_forward, check_threads, scheme_threads_from, threads_for)
 
@@ -27,8 +28,10 @@ def test_blocked_forward_runs_get_one_thread():
     big = 10 * FORWARD_ONE_THREAD_BELOW
     assert threads_for(big, blocked=True) == 1
     assert threads_for(big, gradient=True, blocked=True) == available_cores()
-    assert blocked_forward(AUTO_FROM) and blocked_forward(big, "fv")
-    assert not blocked_forward(AUTO_FROM - 1)
+    assert blocked_forward(AUTO_FROM, "hydrostatic") and blocked_forward(big, "fv")
+    assert not blocked_forward(AUTO_FROM - 1, "hydrostatic")
+    # wb's compiled kernel (jaxsph.native) takes the particles tile by tile: not blocked
+    assert blocked_forward(big, "wb") is not native.available()
     assert not blocked_forward(big, "poster")  # never blocked
     assert not blocked_forward(big, order=2)
     assert not blocked_forward(big, block=None)
@@ -40,7 +43,10 @@ def test_a_scheme_with_heavy_kernels_gets_every_core_from_its_own_size():
     particles on, blocked or not; gradients keep the size rule."""
     cores = available_cores()
     assert scheme_threads_from("hydrodynamic") == 10_000
-    assert scheme_threads_from("wb") is None and scheme_threads_from("no-such-scheme") is None
+    assert scheme_threads_from("hydrostatic") is None and scheme_threads_from("no-such-scheme") is None
+    # wb's compiled kernel splits its particles over XLA's threads itself
+    assert scheme_threads_from("wb") == (native.THREADS_FROM if native.available() else None)
+    assert scheme_threads_from(WB_XLA) is None
     assert threads_for(9_999, threads_from=10_000) == 1
     assert threads_for(10_000, threads_from=10_000) == cores
     assert threads_for(10 * FORWARD_ONE_THREAD_BELOW, blocked=True, threads_from=10_000) == cores
@@ -57,7 +63,7 @@ def test_the_command_line_chooses_threads_for_the_scheme(monkeypatch):
     monkeypatch.setattr(cli, "_run", lambda args: None)
     for scheme in ("hydrodynamic", "wb", "no-such-scheme"):  # the last is refused later, by setup
         assert cli.main(["run", "dam-stoker", "--scheme", scheme, "--particles", "20000"]) in (0, None)
-    assert asked == [available_cores(), 1, 1]
+    assert asked == [available_cores(), available_cores() if native.available() else 1, 1]
     for bad in (0, -5, "10", True):
         with pytest.raises(JaxsphError, match="threads_from must be a positive number"):
             threads_for(100, threads_from=bad)

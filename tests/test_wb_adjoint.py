@@ -78,8 +78,9 @@ def test_hand_written_cotangents_equal_jax_vjp(name):
     args = (h, q, frozen.topography, frozen.operator.right_weighted, frozen.operator.left_weighted)
     g = model.g
     out_plain = jax.jit(plain, static_argnums=5)(*args, g)
-    out_hand = jax.jit(wb_adjoint.wb_tendency, static_argnums=5)(*args, g)
-    # the forward pass is the scheme's, bit for bit, compiled the same way
+    out_hand = jax.jit(wb_adjoint.wb_tendency, static_argnums=(5, 6))(*args, g, False)
+    # the forward pass is the scheme's XLA code, bit for bit, compiled the same way (the compiled
+    # kernel of jaxsph.native agrees to round-off: tests/test_native.py)
     for a, b in zip(out_plain, out_hand):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     rng = np.random.default_rng(7)

@@ -1,0 +1,93 @@
+"""The ``wb`` scheme's forward tendency as one compiled loop on the CPU (issue 11).
+
+XLA's CPU backend runs ``wb``'s pair computation as a dozen loops, each storing an array the next
+one reads (:mod:`jaxsph._stored` says why storing is the best XLA allows), and lowers its selects
+and divisions to vector code that is no faster than the loop's memory traffic. The C++ kernel in
+``jaxsph/native/wb_tendency.cc`` computes the same formulas (:func:`jaxsph.schemes._wb_sums`
+without shoreline pairs: first order, HLL) tile by tile, so that each input is read once and
+each output written once. It is an XLA FFI handler called with :func:`jax.ffi.ffi_call`, so it
+runs inside the compiled rollout like any other operation: ``jit``, ``lax.scan``, ``vmap``
+(members one after the other) and sharding over host devices all apply.
+
+Where it is used: :func:`jaxsph.wb_adjoint.wb_tendency` (the ``wb`` scheme at first order with
+HLL, the default), on the CPU, in float32 and float64, where no particle is a shoreline film
+(``h <= FILM_DEPTH``; otherwise XLA's shoreline branch runs, chosen by a ``lax.cond`` per step).
+Its derivatives are the hand-written reverse mode of :mod:`jaxsph.wb_adjoint`, which recomputes
+everything from the step's inputs, so gradients are unchanged. On a GPU, and where the package
+was installed without a C++ compiler, the XLA code runs (:func:`available` says which);
+``schemes.WB_XLA`` runs it everywhere, for comparison.
+
+Values agree with the XLA code to a few ``eps`` of the tendency's scale (XLA contracts some
+multiply-adds into fused ones; the kernel rounds every operation as written). The lake at rest is
+exact in both, since equal free surfaces give exactly zero pair terms whatever the rounding, and
+mass is conserved to round-off, since each pair's mass flux enters its two particles with
+opposite weights (``tests/test_native.py``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import importlib.util
+
+import jax
+import numpy as np
+
+#: the FFI targets registered with XLA, by dtype
+_TARGETS = {np.dtype(np.float64): "jaxsph_wb_tendency_f64", np.dtype(np.float32): "jaxsph_wb_tendency_f32"}
+#: stencil rows the kernel's tiles hold (kMaxOffsets in the C++ source)
+MAX_OFFSETS = 8
+#: forward runs of a scheme with ``Scheme.native`` use every core from this many particles on
+#: (``jaxsph.threads.scheme_threads_from``): the kernel splits its tiles over XLA's threads from
+#: 3 585 particles (8 tiles) on, and two threads ran ``wb`` 1.32x, 1.33x and 1.52x faster than one at
+#: N = 1e4, 1e5 and 1e6 (README "Benchmarks")
+THREADS_FROM = 10_000
+
+
+@functools.cache
+def _library() -> ctypes.CDLL | None:
+    spec = importlib.util.find_spec("jaxsph._wb_native")
+    if spec is None or spec.origin is None:
+        return None
+    return ctypes.CDLL(spec.origin)
+
+
+def available() -> bool:
+    """Whether the compiled kernel was built when jaxsph was installed (a C++ compiler was found).
+    Loads the library (not JAX's backend: the call changes nothing :func:`jaxsph.host_threads`
+    relies on)."""
+    return _library() is not None
+
+
+def runs(scheme) -> bool:
+    """Whether ``scheme`` (a :class:`jaxsph.schemes.Scheme`) runs its first-order forward pass
+    with the kernel on this installation."""
+    return bool(scheme.native) and available()
+
+
+@functools.cache
+def _registered() -> bool:
+    """Register the kernel's FFI targets with XLA, once, on first use (not on import)."""
+    library = _library()
+    for target in _TARGETS.values():
+        jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(library, target)), platform="cpu")
+    return True
+
+
+def applies(h, right_weighted) -> bool:
+    """Whether the kernel can evaluate these arrays: built, a float32/float64 state, at most
+    :data:`MAX_OFFSETS` stencil rows, one-dimensional (``vmap`` maps members onto single calls)."""
+    return (available() and np.dtype(h.dtype) in _TARGETS and h.ndim == 1
+            and right_weighted.ndim == 2 and 1 <= right_weighted.shape[0] <= MAX_OFFSETS)
+
+
+def wb_tendency(h, q, Z, right_weighted, left_weighted, g, fallback):
+    """``(dh, dq, rate)`` of ``wb`` without shoreline pairs over the extended arrays: the
+    kernel on the CPU, ``fallback(h, q, Z, right_weighted, left_weighted)`` on other platforms."""
+    _registered()
+    n = right_weighted.shape[1] - right_weighted.shape[0]
+    out = jax.ShapeDtypeStruct((n,), h.dtype)
+    call = jax.ffi.ffi_call(_TARGETS[np.dtype(h.dtype)], (out, out, out), vmap_method="sequential")
+    args = (h, q, Z, right_weighted, left_weighted)
+    return jax.lax.platform_dependent(*args, cpu=lambda *a: tuple(call(*a, g=np.float64(g))),
+                                      default=lambda *a: tuple(fallback(*a)))
