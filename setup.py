@@ -1,4 +1,4 @@
-"""Build of jaxsph's one compiled kernel (jaxsph/native/wb_tendency.cc, :mod:`jaxsph.native`).
+"""Build of jaxsph's one compiled kernel (jaxsph/native_src/wb_tendency.cc, :mod:`jaxsph.native`).
 
 Everything else is in pyproject.toml. The kernel is an XLA FFI handler; its headers come with
 jaxlib (a build requirement). ``optional=True``: where no C++ compiler is found the package
@@ -21,6 +21,6 @@ def jaxlib_include() -> str:
 FLAGS = ["-std=c++17", "-O3", "-march=native", "-mprefer-vector-width=512", "-fno-math-errno",
          "-ffp-contract=off", "-Wno-attributes", "-Wno-return-type"]
 
-setup(ext_modules=[Extension("jaxsph._wb_native", ["jaxsph/native/wb_tendency.cc"],
+setup(ext_modules=[Extension("jaxsph._wb_native", ["jaxsph/native_src/wb_tendency.cc"],
                              include_dirs=[jaxlib_include()], extra_compile_args=FLAGS,
                              language="c++", optional=True)])

@@ -3,7 +3,7 @@
 XLA's CPU backend runs ``wb``'s pair computation as a dozen loops, each storing an array the next
 one reads (:mod:`jaxsph._stored` says why storing is the best XLA allows), and lowers its selects
 and divisions to vector code that is no faster than the loop's memory traffic. The C++ kernel in
-``jaxsph/native/wb_tendency.cc`` computes the same formulas (:func:`jaxsph.schemes._wb_sums`
+``jaxsph/native_src/wb_tendency.cc`` computes the same formulas (:func:`jaxsph.schemes._wb_sums`
 without shoreline pairs: first order, HLL) tile by tile, so that each input is read once and
 each output written once. It is an XLA FFI handler called with :func:`jax.ffi.ffi_call`, so it
 runs inside the compiled rollout like any other operation: ``jit``, ``lax.scan``, ``vmap``
