@@ -1,26 +1,35 @@
 """Build of jaxsph's one compiled kernel (jaxsph/native_src/wb_tendency.cc, :mod:`jaxsph.native`).
 
 Everything else is in pyproject.toml. The kernel is an XLA FFI handler; its headers come with
-jaxlib (a build requirement). ``optional=True``: where no C++ compiler is found the package
-installs without it and ``wb`` runs its XLA code (``jaxsph.native.available()`` says which).
+jaxlib, a build requirement. ``optional=True``: where no C++ compiler is found (or jaxlib's
+headers are not there), the package installs without it and ``wb`` runs its XLA code
+(``jaxsph.native.available()`` says which).
 """
 
 import os
+import platform
 
 from setuptools import Extension, setup
 
 
-def jaxlib_include() -> str:
-    import jaxlib
-
-    return os.path.join(os.path.dirname(jaxlib.__file__), "include")
+def jaxlib_include() -> str | None:
+    try:
+        import jaxlib
+    except ImportError:  # e.g. --no-build-isolation without jaxlib: no kernel, the XLA code runs
+        return None
+    path = os.path.join(os.path.dirname(jaxlib.__file__), "include")
+    return path if os.path.isfile(os.path.join(path, "xla", "ffi", "api", "ffi.h")) else None
 
 
 # -march=native: the kernel is built for the machine that installs it (a source install); no
-# -ffast-math: every operation is rounded as written, as jaxsph's exactness arguments assume
-FLAGS = ["-std=c++17", "-O3", "-march=native", "-mprefer-vector-width=512", "-fno-math-errno",
-         "-ffp-contract=off", "-Wno-attributes", "-Wno-return-type"]
+# -ffast-math and no contracted multiply-adds: every operation is rounded as written
+FLAGS = ["-std=c++17", "-O3", "-march=native", "-fno-math-errno", "-ffp-contract=off",
+         "-Wno-attributes", "-Wno-return-type"]
+if platform.machine().lower() in ("x86_64", "amd64"):
+    FLAGS.append("-mprefer-vector-width=512")  # AVX-512 where the CPU has it (gcc's default is 256)
 
-setup(ext_modules=[Extension("jaxsph._wb_native", ["jaxsph/native_src/wb_tendency.cc"],
-                             include_dirs=[jaxlib_include()], extra_compile_args=FLAGS,
-                             language="c++", optional=True)])
+include = jaxlib_include()
+kernels = [] if include is None else [
+    Extension("jaxsph._wb_native", ["jaxsph/native_src/wb_tendency.cc"], include_dirs=[include],
+              extra_compile_args=FLAGS, language="c++", optional=True)]
+setup(ext_modules=kernels)

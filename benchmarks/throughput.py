@@ -48,6 +48,14 @@ import sys
 CHILD = "--child"
 
 
+def scheme_value(name: str):
+    """A scheme name, or "wb-xla": ``wb`` with its XLA code only (``jaxsph.schemes.WB_XLA``, never
+    the compiled kernel of :mod:`jaxsph.native`), for comparison."""
+    from jaxsph.schemes import WB_XLA
+
+    return WB_XLA if name == "wb-xla" else name
+
+
 def child(spec: dict) -> dict:
     """Measure one configuration in this process (called with ``--child``)."""
     if spec["cores"] == 1:
@@ -61,8 +69,9 @@ def child(spec: dict) -> dict:
 
     if not gpu:
         size = spec["n"] * max(spec.get("members", 0), 1)
-        blocked = blocked_forward(spec["n"], spec["scheme"], block=spec.get("block", "auto"))
-        spec["threads"] = (threads_for(size, blocked=blocked, threads_from=scheme_threads_from(spec["scheme"]))
+        scheme = scheme_value(spec["scheme"])
+        blocked = blocked_forward(spec["n"], scheme, block=spec.get("block", "auto"))
+        spec["threads"] = (threads_for(size, blocked=blocked, threads_from=scheme_threads_from(scheme))
                            if spec["cores"] == "auto" else available_cores())
         jaxsph.host_threads(spec["threads"])
 
@@ -81,7 +90,7 @@ def child(spec: dict) -> dict:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
     n, steps, members = spec["n"], spec["steps"], spec.get("members", 0)
-    problem = jaxsph.setup("dam-stoker", n, scheme=spec["scheme"], ratio=1.3, dtype=spec["dtype"],
+    problem = jaxsph.setup("dam-stoker", n, scheme=scheme_value(spec["scheme"]), ratio=1.3, dtype=spec["dtype"],
                            block=spec.get("block", "auto"))
     spec["block_size"] = problem.model.blocks.size if problem.model.blocks else 0
     if members:

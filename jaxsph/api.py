@@ -395,7 +395,7 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
             raise JaxsphError(f"the particles cover {particles.domain}, not the scene's domain "
                               f"{tuple(float(v) for v in scene.domain)}")
         n_particles = particles.n
-    check_block(block, n_particles, reconstruction.order, scheme_value)
+    check_block(block, n_particles, reconstruction.order, scheme_value, flux=flux)
     check_memory(n_particles, _planned_weights(scheme, weights, jitter, particles), kernel, max_ratio)
     if particles is None:
         particles = make_particles(scene, n_particles, jitter, seed)

@@ -120,7 +120,7 @@ def even_size(n: int, largest: int = DEFAULT_BLOCK) -> int:
     return -(-n // count)
 
 
-def check_block(block, n: int, order: int, scheme, on_cpu: bool = True) -> Blocks | None:
+def check_block(block, n: int, order: int, scheme, on_cpu: bool = True, flux="hll") -> Blocks | None:
     """The blocking of a model of ``n`` interior particles with ``scheme`` (a
     :class:`jaxsph.schemes.Scheme`): ``"auto"`` (nearly equal blocks of at most
     :data:`DEFAULT_BLOCK` particles, :func:`even_size`, for first-order models of at least
@@ -134,7 +134,8 @@ def check_block(block, n: int, order: int, scheme, on_cpu: bool = True) -> Block
 
     Schemes allow blocks by :attr:`jaxsph.schemes.Scheme.blocks` (opt-in: a scheme of your own
     is evaluated whole unless it says otherwise), and not where the scheme's forward pass is
-    :mod:`jaxsph.native`'s kernel (:attr:`jaxsph.schemes.Scheme.native`), which takes the
+    :mod:`jaxsph.native`'s kernel (:attr:`jaxsph.schemes.Scheme.native` at first order with the
+    ``flux`` HLL, :func:`jaxsph.native.runs`), which takes the
     particles tile by tile itself (at N = 1e6 ``wb`` ran 61 M/s whole against 41 in blocks, one
     thread). ``poster`` does not allow blocks: its flat wet
     regions on the lattice are exactly at rest only where XLA fuses its pair terms into its sums over the whole set, and in blocks they
@@ -148,7 +149,8 @@ def check_block(block, n: int, order: int, scheme, on_cpu: bool = True) -> Block
             raise JaxsphError(f"block must be 'auto', None or a positive number of particles, got {block!r}")
         from . import native
 
-        auto = on_cpu and order == 1 and scheme.blocks and n >= AUTO_FROM and not native.runs(scheme)
+        auto = (on_cpu and order == 1 and scheme.blocks and n >= AUTO_FROM
+                and not native.runs(scheme, order, flux))
         return Blocks(even_size(n)) if auto else None
     if not is_particle_count(block):
         raise JaxsphError(f"block must be 'auto', None or a positive number of particles, got {block!r}")

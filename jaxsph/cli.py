@@ -57,17 +57,18 @@ THREADS_HELP = ("threads of XLA's CPU pool: a number, or auto (default: one thre
                 "where hand-offs between threads cost more than they save; see jaxsph.threads)")
 
 
-def _choose_threads(option: str, n_particles: int, blocked: bool = False, scheme=None) -> None:
+def _choose_threads(option: str, n_particles: int, blocked: bool = False, scheme=None, order=1,
+                    flux="hll") -> None:
     """Size XLA's CPU thread pool for this command (before anything starts JAX's backend).
     ``auto`` is :func:`jaxsph.threads.threads_for` (``blocked``: the run's model is evaluated in
-    blocks; ``scheme``: its ``threads_from``); it is skipped where a backend already runs
+    blocks; ``scheme``: its ``threads_from`` at this ``order`` with this ``flux``); it is skipped where a backend already runs
     (``main`` called from a program that uses JAX), an explicit count is not."""
     from .threads import backend_started, host_threads, scheme_threads_from, threads_for
 
     if option == "auto":
         if not backend_started():  # a bad N or scheme is refused later, by name
             host_threads(threads_for(max(int(n_particles), 1), blocked=blocked,
-                                     threads_from=None if scheme is None else scheme_threads_from(scheme)))
+                                     threads_from=None if scheme is None else scheme_threads_from(scheme, order, flux)))
         return
     host_threads(option)
 
@@ -330,8 +331,9 @@ def main(argv=None) -> int:
         elif args.command == "run":
             from .threads import blocked_forward
 
-            blocked = blocked_forward(args.particles, args.scheme, args.order, args.limiter, _block(args.block))
-            _choose_threads(args.threads, args.particles, blocked, args.scheme)
+            blocked = blocked_forward(args.particles, args.scheme, args.order, args.limiter, _block(args.block),
+                                      args.flux)
+            _choose_threads(args.threads, args.particles, blocked, args.scheme, args.order, args.flux)
             _run(args)
         elif args.command == "study":
             return _study(args)

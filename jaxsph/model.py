@@ -134,7 +134,7 @@ class Model:
         if not isinstance(self.blocks, Blocks):
             raise JaxsphError(f"Model.blocks must be a jaxsph.blocks.Blocks or None, got {self.blocks!r}")
         try:
-            check_block(self.blocks, self.particles.n, self.reconstruction.order, self.scheme)
+            check_block(self.blocks, self.particles.n, self.reconstruction.order, self.scheme, flux=self.flux)
         except JaxsphError as error:
             raise JaxsphError(f"Model.blocks: {error} (on a Model: blocks=None)") from None
 
@@ -434,7 +434,7 @@ def make_model(
     scheme = get_scheme(scheme)
     reconstruction = check_order(scheme, order, limiter)
     blocks = check_block(block, particles.n, reconstruction.order, scheme,
-                         on_cpu=jax.default_backend() == "cpu")
+                         on_cpu=jax.default_backend() == "cpu", flux=flux)
     kernel = get_kernel(kernel)
     dtype = get_dtype(dtype)
     check_pair(left, right)

@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import importlib.metadata
 import importlib.util
+import warnings
 
 import jax
 import numpy as np
@@ -44,12 +46,37 @@ MAX_OFFSETS = 8
 THREADS_FROM = 10_000
 
 
+def _library_path() -> str | None:
+    """The built kernel: beside this module (an installed or editable package), else in the
+    installed distribution's files. The second case is a test run from a checkout, where
+    ``python -m pytest`` imports ``jaxsph`` from the source tree, which holds no build, while
+    ``pip install .`` put the kernel into site-packages."""
+    spec = importlib.util.find_spec("jaxsph._wb_native")
+    if spec is not None and spec.origin is not None:
+        return spec.origin
+    try:
+        files = importlib.metadata.distribution("jaxsph").files or ()
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    for file in files:
+        if file.parent.name == "jaxsph" and file.name.startswith("_wb_native."):
+            path = file.locate()
+            if path.exists():
+                return str(path)
+    return None
+
+
 @functools.cache
 def _library() -> ctypes.CDLL | None:
-    spec = importlib.util.find_spec("jaxsph._wb_native")
-    if spec is None or spec.origin is None:
+    path = _library_path()
+    if path is None:
         return None
-    return ctypes.CDLL(spec.origin)
+    try:
+        return ctypes.CDLL(path)
+    except OSError as error:  # a broken build: XLA's code runs, and says why once
+        warnings.warn(f"jaxsph: the compiled wb kernel {path} does not load ({error}); wb runs its "
+                      "XLA code", RuntimeWarning, stacklevel=2)
+        return None
 
 
 def available() -> bool:
@@ -59,10 +86,14 @@ def available() -> bool:
     return _library() is not None
 
 
-def runs(scheme) -> bool:
-    """Whether ``scheme`` (a :class:`jaxsph.schemes.Scheme`) runs its first-order forward pass
-    with the kernel on this installation."""
-    return bool(scheme.native) and available()
+def runs(scheme, order: int = 1, flux="hll") -> bool:
+    """Whether ``scheme`` (a :class:`jaxsph.schemes.Scheme`) at this spatial ``order`` with this
+    ``flux`` (a name or a function of :mod:`jaxsph.fluxes`) runs its forward pass with the kernel
+    on this installation (where no particle is a film, and in float32 or float64)."""
+    from .fluxes import get_flux, hll
+
+    flux = get_flux(flux) if isinstance(flux, str) else flux
+    return bool(scheme.native) and order == 1 and flux is hll and available()
 
 
 @functools.cache
@@ -75,19 +106,50 @@ def _registered() -> bool:
 
 
 def applies(h, right_weighted) -> bool:
-    """Whether the kernel can evaluate these arrays: built, a float32/float64 state, at most
-    :data:`MAX_OFFSETS` stencil rows, one-dimensional (``vmap`` maps members onto single calls)."""
-    return (available() and np.dtype(h.dtype) in _TARGETS and h.ndim == 1
-            and right_weighted.ndim == 2 and 1 <= right_weighted.shape[0] <= MAX_OFFSETS)
+    """Whether the kernel can evaluate these arrays: built, a float32/float64 state with weights
+    of its dtype, at most :data:`MAX_OFFSETS` stencil rows and at least one interior particle,
+    one-dimensional (``vmap`` maps members onto single calls). ``q``, ``Z`` and the left weights
+    share these shapes and dtypes in every caller (:func:`jaxsph.wb_adjoint._forward`)."""
+    if not (available() and np.dtype(h.dtype) in _TARGETS and h.ndim == 1 and right_weighted.ndim == 2):
+        return False
+    rows, pairs = right_weighted.shape
+    return (1 <= rows <= MAX_OFFSETS and right_weighted.dtype == h.dtype and pairs > rows
+            and h.shape[0] == pairs + rows)
 
 
 def wb_tendency(h, q, Z, right_weighted, left_weighted, g, fallback):
     """``(dh, dq, rate)`` of ``wb`` without shoreline pairs over the extended arrays: the
-    kernel on the CPU, ``fallback(h, q, Z, right_weighted, left_weighted)`` on other platforms."""
+    kernel on the CPU, ``fallback(h, q, Z, right_weighted, left_weighted)`` on other platforms.
+    Under ``vmap`` the members go to the kernel in one call (:func:`_batched_call`)."""
     _registered()
-    n = right_weighted.shape[1] - right_weighted.shape[0]
-    out = jax.ShapeDtypeStruct((n,), h.dtype)
-    call = jax.ffi.ffi_call(_TARGETS[np.dtype(h.dtype)], (out, out, out), vmap_method="sequential")
-    args = (h, q, Z, right_weighted, left_weighted)
-    return jax.lax.platform_dependent(*args, cpu=lambda *a: tuple(call(*a, g=np.float64(g))),
+    kernel = _kernel(float(g))
+    return jax.lax.platform_dependent(h, q, Z, right_weighted, left_weighted, cpu=kernel,
                                       default=lambda *a: tuple(fallback(*a)))
+
+
+def _call(g: float, members: int | None, h, q, Z, right_weighted, left_weighted):
+    """The FFI call; ``members``: the size of the leading member axis of the batched arguments
+    (``None``: one member). An argument without that axis is shared by every member."""
+    n = right_weighted.shape[-1] - right_weighted.shape[-2]
+    out = jax.ShapeDtypeStruct((n,) if members is None else (members, n), h.dtype)
+    # an outer vmap over an already batched call (nested vmaps): one call per outer member
+    call = jax.ffi.ffi_call(_TARGETS[np.dtype(h.dtype)], (out, out, out), vmap_method="sequential")
+    return tuple(call(h, q, Z, right_weighted, left_weighted, g=np.float64(g)))
+
+
+@functools.cache
+def _kernel(g: float):
+    """The kernel for gravity ``g``, with its batching rule (cached, so that equal programs trace
+    equal functions)."""
+
+    @jax.custom_batching.custom_vmap
+    def kernel(h, q, Z, right_weighted, left_weighted):
+        return _call(g, None, h, q, Z, right_weighted, left_weighted)
+
+    @kernel.def_vmap
+    def _batched_call(axis_size, in_batched, h, q, Z, right_weighted, left_weighted):
+        """All members in one call: the kernel shares its (member, tile) items out over XLA's
+        threads, where JAX's sequential rule would loop over members with a copy of each."""
+        return _call(g, axis_size, h, q, Z, right_weighted, left_weighted), (True, True, True)
+
+    return kernel

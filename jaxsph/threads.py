@@ -75,7 +75,8 @@ def threads_for(n_particles: int, *, gradient: bool = False, blocked: bool = Fal
     return 1 if n_particles < below else available_cores()
 
 
-def blocked_forward(n_particles: int, scheme="wb", order=1, limiter="minmod", block="auto") -> bool:
+def blocked_forward(n_particles: int, scheme="wb", order=1, limiter="minmod", block="auto",
+                    flux="hll") -> bool:
     """Whether a model of these options is evaluated in blocks (:func:`jaxsph.blocks.check_block`),
     decided without starting JAX; ``False`` for options that ``setup`` will refuse by name."""
     from .blocks import check_block
@@ -84,21 +85,23 @@ def blocked_forward(n_particles: int, scheme="wb", order=1, limiter="minmod", bl
 
     try:
         scheme = get_scheme(scheme)
-        return check_block(block, int(n_particles), check_order(scheme, order, limiter).order, scheme) is not None
+        order = check_order(scheme, order, limiter).order
+        return check_block(block, int(n_particles), order, scheme, flux=flux) is not None
     except (JaxsphError, ValueError, TypeError):
         return False
 
 
-def scheme_threads_from(scheme) -> int | None:
+def scheme_threads_from(scheme, order=1, flux="hll") -> int | None:
     """A scheme's (a name or a :class:`jaxsph.schemes.Scheme`) ``threads_from``, looked up without
     starting JAX: :data:`jaxsph.native.THREADS_FROM` where its forward pass is the compiled
-    kernel (:func:`jaxsph.native.runs`); ``None`` for a name that ``setup`` will refuse."""
+    kernel at this ``order`` with this ``flux`` (:func:`jaxsph.native.runs`); ``None`` for a name
+    that ``setup`` will refuse."""
     from . import native
     from .schemes import get_scheme
 
     try:
         scheme = get_scheme(scheme)
-        return native.THREADS_FROM if native.runs(scheme) else scheme.threads_from
+        return native.THREADS_FROM if native.runs(scheme, int(order), flux) else scheme.threads_from
     except (JaxsphError, ValueError, TypeError):
         return None
 

@@ -4,7 +4,7 @@ Values: to a few ``eps`` of each output's scale (XLA contracts some multiply-add
 rounds every operation as written; 3 eps was the largest difference seen), float64 and float32.
 Exactness: a lake at rest on disordered particles gives exactly zero ``dh`` and ``dq`` from the
 kernel itself. The scheme falls back to XLA's code where films exist (bit for bit equal runs),
-maps members of a ``vmap`` onto single calls (bit for bit), and its gradients are those of the XLA
+batches the members of a ``vmap`` into one call (each bit for bit its own call), and its gradients are those of the XLA
 path to round-off (the reverse pass is the same code).
 
 ``JAXSPH_REQUIRE_NATIVE=1`` (set by ``.ci/run``): a missing kernel fails these tests instead of
@@ -60,7 +60,11 @@ def both(args, g):
 CASES = {
     "stoker-jittered": dict(scene="dam-stoker", n_particles=2000, jitter=0.3, seed=1),
     "bump-wide-kernel": dict(scene="bump-transcritical", n_particles=700, ratio=2.5),  # 5 rows
+    "bump-widest-kernel": dict(scene="bump-subcritical", n_particles=300, ratio=4.0),  # 8 rows
     "bump-jittered": dict(scene="bump-subcritical", n_particles=1500, jitter=0.4, seed=3),
+    # 40 tiles of 512: shared out over XLA's threads wherever the pool has two or more
+    "stoker-threaded": dict(scene="dam-stoker", n_particles=20_000, jitter=0.2, seed=6),
+    "three-particles": dict(scene="dam-stoker", n_particles=3),  # one partial tile, more ghosts than particles
 }
 
 
@@ -68,8 +72,9 @@ CASES = {
 @pytest.mark.parametrize("case", CASES)
 def test_kernel_agrees_with_xla(case, dtype):
     p = jaxsph.setup(**CASES[case], dtype=dtype)
-    assert native.applies(p.state0.h, p.model.freeze(p.params).operator.right_weighted)
-    got, want = both(kernel_inputs(p, moving_state(p, seed=5)), p.model.g)
+    args = kernel_inputs(p, moving_state(p, seed=5))
+    assert native.applies(args[0], args[3])
+    got, want = both(args, p.model.g)
     eps = np.finfo(dtype).eps
     for name, a, b in zip(("dh", "dq", "rate"), got, want):
         assert a.dtype == b.dtype == np.dtype(dtype)
@@ -87,6 +92,17 @@ def test_kernel_keeps_a_lake_at_rest_exactly(jitter):
     assert np.all(got[2] > 0)
 
 
+def test_more_rows_than_the_kernel_holds_run_xla_code():
+    """Nine stencil rows (kernel width 4.5 dx): the kernel does not apply, wb runs XLA's code."""
+    p = jaxsph.setup("bump-subcritical", 300, ratio=4.5)
+    args = kernel_inputs(p, moving_state(p, seed=1))
+    assert args[3].shape[0] == native.MAX_OFFSETS + 1 and not native.applies(args[0], args[3])
+    xla = jaxsph.setup("bump-subcritical", 300, ratio=4.5, scheme=WB_XLA)
+    state = moving_state(p, seed=1)
+    for a, b in zip(p.tendency(state)[:3], xla.tendency(state)[:3]):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_the_scheme_calls_the_kernel():
     p = jaxsph.setup("dam-stoker", 200)
     assert "jaxsph_wb_tendency_f64" in str(jax.make_jaxpr(lambda s: p.tendency(s).dh)(p.state0))
@@ -99,6 +115,29 @@ def test_films_take_the_xla_code_bit_for_bit():
     runs = [jaxsph.setup("thacker", 120, scheme=s).rollout(100, cfl=0.5).state for s in ("wb", WB_XLA)]
     for a, b in zip(*runs):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_vmap_batches_members_into_one_call():
+    """vmap over states, over weights too, and nested: each member as its own call, bit for bit."""
+    p = jaxsph.setup("dam-stoker", 1500, jitter=0.2, seed=4)
+    g = p.model.g
+    xla = lambda *a: wb_adjoint._xla_forward(*a, g)  # noqa: E731 (the GPU branch, traced only)
+    h, q, Z, rw, lw = (np.stack(v) for v in zip(*(kernel_inputs(p, moving_state(p, seed)) for seed in range(4))))
+    rw, lw = rw * np.linspace(0.8, 1.1, 4)[:, None, None], lw * np.linspace(0.8, 1.1, 4)[:, None, None]
+    one = jax.jit(lambda *a: native.wb_tendency(*a, g, fallback=xla))
+    want = [[np.asarray(v) for v in one(h[i], q[i], Z[i], rw[i], lw[i])] for i in range(4)]
+    batched = jax.jit(jax.vmap(lambda *a: native.wb_tendency(*a, g, fallback=xla)))
+    shared_z = jax.jit(jax.vmap(lambda h, q, rw, lw: native.wb_tendency(h, q, Z[0], rw, lw, g, fallback=xla)))
+    nested = jax.jit(jax.vmap(jax.vmap(lambda *a: native.wb_tendency(*a, g, fallback=xla))))
+    pairs = [(i // 2, i % 2) for i in range(4)]
+    as_pairs = [v.reshape((2, 2) + v.shape[1:]) for v in (h, q, Z, rw, lw)]
+    for member in range(4):
+        got_nested = [np.asarray(v[pairs[member]]) for v in nested(*as_pairs)]
+        for got in ([np.asarray(v[member]) for v in batched(h, q, Z, rw, lw)], got_nested):
+            for a, b in zip(got, want[member]):
+                np.testing.assert_array_equal(a, b)
+    for a, b in zip(shared_z(h, q, rw, lw), one(h[0], q[0], Z[0], rw[0], lw[0])):
+        np.testing.assert_array_equal(np.asarray(a)[0], np.asarray(b))
 
 
 def test_vmap_calls_the_kernel_per_member():

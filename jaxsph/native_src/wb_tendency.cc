@@ -4,8 +4,8 @@
 //
 // Inputs over the extended (ghost + interior) set of L = n + 2K particles: h, q, Z; the stored
 // pair weights rw[k-1, a] = w_{a+k} psi_k[a] and lw[k-1, a] = w_a psi_k[a] (K rows of m = n + K
-// pairs). Outputs at the n interior particles: dh, dq and the CFL rate. Leading dimensions are
-// not taken: under vmap JAX calls the kernel once per member.
+// pairs). Outputs at the n interior particles: dh, dq and the CFL rate. A leading axis of B
+// members is taken where jaxsph.native batches the call under vmap (see wb_tendency below).
 //
 // Per pair (a, a + k), in the pair's frame z_ref = min(Z_L, Z_R):
 //   H' = H - z_ref, X' = h / H' (0 where H' <= 0),
@@ -18,7 +18,8 @@
 // rate_i = 2 sum_j w_j |Psi_ij| max(|u_L| + c_L, |u_R| + c_R).
 //
 // Particles are taken in tiles of kTile: the per-particle and per-pair values of a tile live
-// in small arrays on the stack, so each input is read from memory once.
+// in one small buffer per thread (Tile, about 150 kB in float64), so each input is read from
+// memory once and each output written once.
 
 #include <algorithm>
 #include <atomic>
@@ -26,6 +27,8 @@
 #include <cstdint>
 #include <memory>
 #include <thread>
+
+#include <Python.h>
 
 #include "xla/ffi/api/ffi.h"
 
@@ -48,6 +51,7 @@ struct Tile {
       speed[kTile + 2 * kMaxOffsets];
   T mass[kMaxOffsets][kTile + kMaxOffsets], mom_l[kMaxOffsets][kTile + kMaxOffsets],
       mom_r[kMaxOffsets][kTile + kMaxOffsets], lam[kMaxOffsets][kTile + kMaxOffsets];
+  T total_h[kTile], total_q[kTile], total_rate[kTile];
 };
 
 // u = q / h (0 at or below DRY_DEPTH), c = sqrt(g h), H = h + Z and |u| + c as max(u + c, c - u)
@@ -108,77 +112,124 @@ void tile(const T* h, const T* q, const T* Z, const T* rw, const T* lw, double g
   const int64_t m = n + K;
   particle_values(h + t0, q + t0, Z + t0, T(g), size + 2 * K, t);
   for (int64_t k = 1; k <= K; ++k) row_terms(h + t0, Z + t0, T(0.5 * g), k, size + K, t);
-  for (int64_t j = 0; j < size; ++j) {
-    const int64_t p = t0 + j;  // interior particle, extended index K + p
-    T total_h = T(0), total_q = T(0), total_rate = T(0);
-    for (int64_t k = 1; k <= K; ++k) {
-      const T w_r = rw[(k - 1) * m + K + p], w_l = lw[(k - 1) * m + K + p - k];
-      const int64_t as_left = K + j, as_right = K + j - k;
-      total_h = total_h + (w_r * t.mass[k - 1][as_left] - w_l * t.mass[k - 1][as_right]);
-      total_q = total_q + (w_r * t.mom_l[k - 1][as_left] - w_l * t.mom_r[k - 1][as_right]);
-      total_rate = total_rate + std::abs(w_r) * t.lam[k - 1][as_left];
-      total_rate = total_rate + std::abs(w_l) * t.lam[k - 1][as_right];
+  // the pair sums row by row (the same additions, in the same order, per particle as
+  // jaxsph.operators.pair_sum and abs_pair_sum; rows outside so that the loops vectorise)
+  for (int64_t j = 0; j < size; ++j) t.total_h[j] = t.total_q[j] = t.total_rate[j] = T(0);
+  for (int64_t k = 1; k <= K; ++k) {
+    // interior particle t0 + j (extended index K + t0 + j) is the left end of pair K + t0 + j
+    // and the right end of pair K + t0 + j - k, tile-local pairs K + j and K + j - k
+    const T* w_r = rw + (k - 1) * m + K + t0;
+    const T* w_l = lw + (k - 1) * m + K + t0 - k;
+    const T *mass_l = t.mass[k - 1] + K, *mass_r = t.mass[k - 1] + K - k;
+    const T *mom_l = t.mom_l[k - 1] + K, *mom_r = t.mom_r[k - 1] + K - k;
+    const T *lam_l = t.lam[k - 1] + K, *lam_r = t.lam[k - 1] + K - k;
+    for (int64_t j = 0; j < size; ++j) {
+      t.total_h[j] = t.total_h[j] + (w_r[j] * mass_l[j] - w_l[j] * mass_r[j]);
+      t.total_q[j] = t.total_q[j] + (w_r[j] * mom_l[j] - w_l[j] * mom_r[j]);
+      t.total_rate[j] = t.total_rate[j] + std::abs(w_r[j]) * lam_l[j];
+      t.total_rate[j] = t.total_rate[j] + std::abs(w_l[j]) * lam_r[j];
     }
-    dh[p] = T(-2) * total_h;
-    dq[p] = T(-2) * total_q;
-    rate[p] = T(2) * total_rate;
+  }
+  for (int64_t j = 0; j < size; ++j) {
+    dh[t0 + j] = T(-2) * t.total_h[j];
+    dq[t0 + j] = T(-2) * t.total_q[j];
+    rate[t0 + j] = T(2) * t.total_rate[j];
   }
 }
 
-// tiles taken in chunks of kChunk from a shared counter by every worker until none is left
+// items taken in chunks of kChunk from a shared counter by every worker until none is left
 constexpr int64_t kChunk = 2;
-// fewer tiles than this per thread are not split (scheduling a helper costs a few microseconds):
+// fewer items than this per thread are not split (scheduling a helper costs a few microseconds):
 // two threads from 8 tiles (3 585 particles) on; at N = 1e4 the kernel ran 1.5x faster on two
 constexpr int64_t kTilesPerThread = 4;
 
+// One call's work, shared by the caller and the helpers it schedules on XLA's pool. Its items
+// are (member, tile) pairs, claimed kChunk at a time from `next`; `done` counts finished items.
+// The caller returns once every item is done, whether or not a helper ever started: a helper
+// that starts late finds nothing left and touches only its own reference to this object (a
+// shared_ptr), so the caller never waits for a pool thread to become free (no deadlock when
+// every pool thread is busy, e.g. with the programs of other host devices).
 template <typename T>
 struct Work {
-  const T *h, *q, *Z, *rw, *lw;
-  double g;
-  int64_t K, n, tiles;
-  T *dh, *dq, *rate;
+  const T *h = nullptr, *q = nullptr, *Z = nullptr, *rw = nullptr, *lw = nullptr;
+  // per member, how far each input advances (0: one array shared by every member)
+  int64_t h_stride = 0, q_stride = 0, Z_stride = 0, w_stride = 0;
+  double g = 0;
+  int64_t K = 0, n = 0, tiles = 0, items = 0;
+  T *dh = nullptr, *dq = nullptr, *rate = nullptr;
   std::atomic<int64_t> next{0};
+  std::atomic<int64_t> done{0};
+
+  void item(int64_t i, Tile<T>& t) {
+    const int64_t b = i / tiles, t0 = (i % tiles) * kTile;
+    tile(h + b * h_stride, q + b * q_stride, Z + b * Z_stride, rw + b * w_stride,
+         lw + b * w_stride, g, K, n, t0, std::min(kTile, n - t0), t, dh + b * n, dq + b * n,
+         rate + b * n);
+  }
 
   void run() {
-    auto t = std::make_unique<Tile<T>>();
-    for (int64_t first = next.fetch_add(kChunk); first < tiles; first = next.fetch_add(kChunk)) {
-      for (int64_t i = first; i < std::min(first + kChunk, tiles); ++i) {
-        const int64_t t0 = i * kTile;
-        tile(h, q, Z, rw, lw, g, K, n, t0, std::min(kTile, n - t0), *t, dh, dq, rate);
-      }
+    std::unique_ptr<Tile<T>> t;  // allocated on the first item claimed
+    for (int64_t first = next.fetch_add(kChunk); first < items; first = next.fetch_add(kChunk)) {
+      if (!t) t = std::make_unique<Tile<T>>();
+      const int64_t last = std::min(first + kChunk, items);
+      for (int64_t i = first; i < last; ++i) item(i, *t);
+      done.fetch_add(last - first, std::memory_order_release);
     }
   }
 };
 
+// The stride of a state or weight array of `rank` dimensions for `members` members: rank
+// `unbatched` is shared (stride 0), one more is a leading member axis (stride `size`); -1 if the
+// array does not fit
+inline int64_t member_stride(size_t rank, size_t unbatched, int64_t count, int64_t size,
+                             int64_t members) {
+  if (rank == unbatched) return count == size ? 0 : -1;
+  if (rank == unbatched + 1) return count == size * members ? size : -1;
+  return -1;
+}
+
+// Inputs: h, q, Z of shape (L) or (B, L) with L = n + 2K; weights of shape (K, m) or (B, K, m).
+// Outputs of shape (n) or (B, n). Unbatched inputs are shared by the B members (jaxsph.native
+// batches the call this way under vmap).
 template <ffi::DataType D>
 ffi::Error wb_tendency(ffi::ThreadPool pool, ffi::Buffer<D> h, ffi::Buffer<D> q, ffi::Buffer<D> Z,
                        ffi::Buffer<D> rw, ffi::Buffer<D> lw, ffi::ResultBuffer<D> dh,
                        ffi::ResultBuffer<D> dq, ffi::ResultBuffer<D> rate, double g) {
   using T = ffi::NativeType<D>;
-  const auto wdims = rw.dimensions();
-  if (wdims.size() != 2 || h.dimensions().size() != 1)
-    return ffi::Error::InvalidArgument("jaxsph wb kernel: one member, weights of shape (K, m)");
-  const int64_t K = wdims[0], m = wdims[1], n = m - K;
+  const auto wdims = rw.dimensions(), ldims = lw.dimensions(), odims = dh->dimensions();
+  if (wdims.size() < 2 || wdims.size() != ldims.size())
+    return ffi::Error::InvalidArgument("jaxsph wb kernel: weights of shape (K, m) or (B, K, m)");
+  for (size_t i = 0; i < wdims.size(); ++i)
+    if (wdims[i] != ldims[i])
+      return ffi::Error::InvalidArgument("jaxsph wb kernel: both weight arrays of one shape");
+  const int64_t K = wdims[wdims.size() - 2], m = wdims[wdims.size() - 1], n = m - K,
+                length = n + 2 * K;
   if (K < 1 || K > kMaxOffsets)
-    return ffi::Error::InvalidArgument("jaxsph wb kernel: 1 to 8 stencil rows supported");
-  if (n < 1 || static_cast<int64_t>(h.element_count()) != n + 2 * K)
-    return ffi::Error::InvalidArgument("jaxsph wb kernel: state and weights do not match");
-  Work<T> work{h.typed_data(), q.typed_data(), Z.typed_data(), rw.typed_data(), lw.typed_data(),
-               g, K, n, (n + kTile - 1) / kTile, dh->typed_data(), dq->typed_data(),
-               rate->typed_data()};
-  // XLA's intra-op pool (one thread per core jaxsph lets XLA use): the caller works too, and
-  // waits for the helpers it scheduled to finish (one that starts late finds no tile left)
+    return ffi::Error::InvalidArgument("jaxsph wb kernel: 1 to kMaxOffsets = 8 stencil rows");
+  if (n < 1 || odims.size() < 1 || odims.size() > 2 || odims[odims.size() - 1] != n)
+    return ffi::Error::InvalidArgument("jaxsph wb kernel: outputs of shape (n) or (B, n), n >= 1");
+  const int64_t members = odims.size() == 2 ? odims[0] : 1;
+  for (const int64_t count : {dq->element_count(), rate->element_count()})
+    if (count != members * n)
+      return ffi::Error::InvalidArgument("jaxsph wb kernel: outputs of one shape");
+  auto work = std::make_shared<Work<T>>();
+  work->h_stride = member_stride(h.dimensions().size(), 1, h.element_count(), length, members);
+  work->q_stride = member_stride(q.dimensions().size(), 1, q.element_count(), length, members);
+  work->Z_stride = member_stride(Z.dimensions().size(), 1, Z.element_count(), length, members);
+  work->w_stride = member_stride(wdims.size(), 2, rw.element_count(), K * m, members);
+  if (work->h_stride < 0 || work->q_stride < 0 || work->Z_stride < 0 || work->w_stride < 0)
+    return ffi::Error::InvalidArgument("jaxsph wb kernel: h, q, Z of shape (n + 2K) or (B, n + 2K)");
+  work->h = h.typed_data(), work->q = q.typed_data(), work->Z = Z.typed_data();
+  work->rw = rw.typed_data(), work->lw = lw.typed_data();
+  work->g = g, work->K = K, work->n = n, work->tiles = (n + kTile - 1) / kTile;
+  work->items = members * work->tiles;
+  work->dh = dh->typed_data(), work->dq = dq->typed_data(), work->rate = rate->typed_data();
+  // XLA's intra-op pool has one thread per core jaxsph lets XLA use; the caller works too
   const int64_t helpers =
-      std::max<int64_t>(0, std::min<int64_t>(pool.num_threads(), work.tiles / kTilesPerThread) - 1);
-  std::atomic<int64_t> finished{0};
-  for (int64_t i = 0; i < helpers; ++i) {
-    pool.Schedule([&work, &finished] {
-      work.run();
-      finished.fetch_add(1, std::memory_order_release);
-    });
-  }
-  work.run();
-  while (finished.load(std::memory_order_acquire) < helpers) std::this_thread::yield();
+      std::max<int64_t>(0, std::min<int64_t>(pool.num_threads(), work->items / kTilesPerThread) - 1);
+  for (int64_t i = 0; i < helpers; ++i) pool.Schedule([work] { work->run(); });
+  work->run();
+  while (work->done.load(std::memory_order_acquire) < work->items) std::this_thread::yield();
   return ffi::Error::Success();
 }
 
@@ -200,3 +251,11 @@ ffi::Error wb_tendency(ffi::ThreadPool pool, ffi::Buffer<D> h, ffi::Buffer<D> q,
 
 JAXSPH_WB_HANDLER(jaxsph_wb_tendency_f64, ffi::F64)
 JAXSPH_WB_HANDLER(jaxsph_wb_tendency_f32, ffi::F32)
+
+// A module object, so that `import jaxsph._wb_native` works (jaxsph.native loads the library with
+// ctypes and reads the two handler symbols above; the module itself holds nothing)
+static PyModuleDef wb_native_module = {PyModuleDef_HEAD_INIT, "_wb_native",
+                                       "jaxsph's compiled wb kernel (see jaxsph.native)", -1,
+                                       nullptr};
+
+PyMODINIT_FUNC PyInit__wb_native() { return PyModule_Create(&wb_native_module); }
