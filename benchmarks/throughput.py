@@ -101,8 +101,13 @@ def child(spec: dict) -> dict:
         dt = 0.81 / float(problem.tendency(jaxsph.State(states.h[-1], states.q[-1])).rate.max()) \
             if spec.get("fixed") else None
 
+        # under jit, as the single run below: the members' host-side input checks (a NumPy pass
+        # over every member, 10-20 % of this short run) are left out of both
+        ensemble = jax.jit(lambda s, p: problem.ensemble(steps, s, p, dt=dt, cfl=0.9, check=False,
+                                                         devices=devices).state)
+
         def run():
-            return problem.ensemble(steps, states, dt=dt, cfl=0.9, check=False, devices=devices).state
+            return ensemble(states, problem.params)
     else:
         rollout = jax.jit(lambda s, p: problem.rollout(steps, s, p, cfl=0.9, check=False).state,
                           compiler_options=jaxsph.COMPILER_OPTIONS)  # as jaxsph compiles its own
