@@ -48,6 +48,10 @@ def _listing() -> str:
 
     second = ", ".join(n for n, s in _SCHEMES.items() if 2 in s.orders)
     lines.append("limiters:     " + ", ".join(LIMITERS) + f"   (default {DEFAULT_LIMITER}; --order 2 for {second})")
+    from . import native
+
+    lines.append("wb kernel:    " + ("compiled (jaxsph.native: first order, HLL, CPU)" if native.available()
+                                     else "not built (no C++ compiler at install): wb runs its XLA code"))
     lines.append("effects:      " + ", ".join(f"jaxsph.{e}" for e in EFFECTS)
                  + "   (values in Scene.effects)")
     return "\n".join(lines)

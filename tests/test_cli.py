@@ -65,6 +65,9 @@ def test_list(capsys):
     for word in ["lake-emerged", "bump-shock", "dam-ritter", "wb", "poster", "naive",
                  "hydrostatic", "fv", "fvpm", "wendland-c2", "cubic-spline", "ssprk3"]:
         assert word in text
+    from jaxsph import native
+
+    assert ("wb kernel:    compiled" if native.available() else "wb kernel:    not built") in text
 
 
 @pytest.mark.parametrize("args, message", [

@@ -168,3 +168,15 @@ def test_gradient_matches_the_xla_path():
         grads.append(np.asarray(jax.jit(jax.grad(loss))(p.params.topography)))
     assert np.all(np.isfinite(grads[0]))
     np.testing.assert_allclose(grads[0], grads[1], rtol=0, atol=1e-9 * np.max(np.abs(grads[1])))
+
+
+def test_the_kernel_source_uses_the_schemes_depths():
+    """The C++ source hard-codes DRY_DEPTH; it must be the scheme's, and below FILM_DEPTH (the
+    kernel runs only where every depth exceeds FILM_DEPTH)."""
+    from pathlib import Path
+
+    from jaxsph.schemes import DRY_DEPTH, FILM_DEPTH
+
+    source = Path(native.__file__).with_name("native_src") / "wb_tendency.cc"
+    assert f"const T dry = T({DRY_DEPTH!r});" in source.read_text()
+    assert DRY_DEPTH < FILM_DEPTH

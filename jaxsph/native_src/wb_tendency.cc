@@ -57,7 +57,7 @@ struct Tile {
 // u = q / h (0 at or below DRY_DEPTH), c = sqrt(g h), H = h + Z and |u| + c as max(u + c, c - u)
 template <typename T>
 void particle_values(const T* h, const T* q, const T* Z, T g, int64_t count, Tile<T>& t) {
-  const T dry = T(1e-10);
+  const T dry = T(1e-10);  // jaxsph.schemes.DRY_DEPTH (below FILM_DEPTH: never met on this path)
   for (int64_t j = 0; j < count; ++j) {
     const T hj = h[j];
     t.H[j] = hj + Z[j];
