@@ -137,7 +137,7 @@ def check_block(block, n: int, order: int, scheme, on_cpu: bool = True, flux="hl
     :mod:`jaxsph.native`'s kernel (:attr:`jaxsph.schemes.Scheme.native` at first order with the
     ``flux`` HLL, :func:`jaxsph.native.runs`), which takes the
     particles tile by tile itself (at N = 1e6 ``wb`` ran 61 M/s whole against 41 in blocks, one
-    thread). ``poster`` does not allow blocks: its flat wet
+    thread, the first version of the kernel). ``poster`` does not allow blocks: its flat wet
     regions on the lattice are exactly at rest only where XLA fuses its pair terms into its sums over the whole set, and in blocks they
     read ``dq = 4.4e-17`` (``tests/test_poster.py``)."""
     if isinstance(block, Blocks):
