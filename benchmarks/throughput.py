@@ -104,7 +104,8 @@ def child(spec: dict) -> dict:
         # under jit, as the single run below: the members' host-side input checks (a NumPy pass
         # over every member, 10-20 % of this short run) are left out of both
         ensemble = jax.jit(lambda s, p: problem.ensemble(steps, s, p, dt=dt, cfl=0.9, check=False,
-                                                         devices=devices).state)
+                                                         devices=devices).state,
+                           compiler_options=jaxsph.COMPILER_OPTIONS)
 
         def run():
             return ensemble(states, problem.params)

@@ -7,7 +7,7 @@ and divisions to vector code that is no faster than the loop's memory traffic. T
 without shoreline pairs: first order, HLL) tile by tile, so that each input is read once and
 each output written once. It is an XLA FFI handler called with :func:`jax.ffi.ffi_call`, so it
 runs inside the compiled rollout like any other operation: ``jit``, ``lax.scan``, ``vmap``
-(members one after the other) and sharding over host devices all apply.
+(all members in one call, :func:`_kernel`) and sharding over host devices all apply.
 
 Where it is used: :func:`jaxsph.wb_adjoint.wb_tendency` (the ``wb`` scheme at first order with
 HLL, the default), on the CPU, in float32 and float64, where no particle is a shoreline film
@@ -19,20 +19,24 @@ was installed without a C++ compiler, the XLA code runs (:func:`available` says 
 
 Values agree with the XLA code to a few ``eps`` of the tendency's scale (XLA contracts some
 multiply-adds into fused ones; the kernel rounds every operation as written). The lake at rest is
-exact in both, since equal free surfaces give exactly zero pair terms whatever the rounding, and
-mass is conserved to round-off, since each pair's mass flux enters its two particles with
-opposite weights (``tests/test_native.py``).
+exact in both, since equal free surfaces give exactly zero pair terms whatever the rounding
+(``tests/test_native.py``), and mass is conserved to round-off, since each pair's mass flux
+enters its two particles with opposite weights (dam-stoker in ``tests/test_conservation.py``
+runs through the kernel).
 """
 
 from __future__ import annotations
 
 import ctypes
 import functools
-import importlib.metadata
+import importlib.machinery
 import importlib.util
+import os
+import sys
 import warnings
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 #: the FFI targets registered with XLA, by dtype
@@ -41,28 +45,26 @@ _TARGETS = {np.dtype(np.float64): "jaxsph_wb_tendency_f64", np.dtype(np.float32)
 MAX_OFFSETS = 8
 #: forward runs of a scheme with ``Scheme.native`` use every core from this many particles on
 #: (``jaxsph.threads.scheme_threads_from``): the kernel splits its tiles over XLA's threads from
-#: 3 585 particles (8 tiles) on, and two threads ran ``wb`` 1.32x, 1.33x and 1.52x faster than one at
-#: N = 1e4, 1e5 and 1e6 (README "Benchmarks")
+#: 3 585 particles (8 tiles) on, and two threads ran ``wb`` 1.33x, 1.19x and 1.56x faster than
+#: one at N = 1e4, 1e5 and 1e6 (README "The compiled wb kernel")
 THREADS_FROM = 10_000
 
 
 def _library_path() -> str | None:
-    """The built kernel: beside this module (an installed or editable package), else in the
-    installed distribution's files. The second case is a test run from a checkout, where
-    ``python -m pytest`` imports ``jaxsph`` from the source tree, which holds no build, while
-    ``pip install .`` put the kernel into site-packages."""
+    """The built kernel: beside this module (an installed or editable package), else in a
+    ``jaxsph`` folder of another entry of ``sys.path``. The second case is a test run from a
+    checkout, where ``python -m pytest`` imports ``jaxsph`` from the source tree, which holds no
+    build (nor does its ``jaxsph.egg-info`` list one), while ``pip install .`` put the kernel
+    into site-packages."""
     spec = importlib.util.find_spec("jaxsph._wb_native")
     if spec is not None and spec.origin is not None:
         return spec.origin
-    try:
-        files = importlib.metadata.distribution("jaxsph").files or ()
-    except importlib.metadata.PackageNotFoundError:
-        return None
-    for file in files:
-        if file.parent.name == "jaxsph" and file.name.startswith("_wb_native."):
-            path = file.locate()
-            if path.exists():
-                return str(path)
+    suffixes = importlib.machinery.EXTENSION_SUFFIXES
+    for entry in sys.path:
+        for suffix in suffixes:
+            path = os.path.join(entry or os.curdir, "jaxsph", "_wb_native" + suffix)
+            if os.path.isfile(path):
+                return path
     return None
 
 
@@ -105,16 +107,18 @@ def _registered() -> bool:
     return True
 
 
-def applies(h, right_weighted) -> bool:
-    """Whether the kernel can evaluate these arrays: built, a float32/float64 state with weights
-    of its dtype, at most :data:`MAX_OFFSETS` stencil rows and at least one interior particle,
-    one-dimensional (``vmap`` maps members onto single calls). ``q``, ``Z`` and the left weights
-    share these shapes and dtypes in every caller (:func:`jaxsph.wb_adjoint._forward`)."""
-    if not (available() and np.dtype(h.dtype) in _TARGETS and h.ndim == 1 and right_weighted.ndim == 2):
+def applies(h, q, Z, right_weighted, left_weighted) -> bool:
+    """Whether the kernel can evaluate these arrays (one member's, as a trace sees them inside
+    ``vmap``): built, float32 or float64 throughout, at most :data:`MAX_OFFSETS` stencil rows,
+    at least one interior particle, and the shapes of the extended set."""
+    arrays = (h, q, Z, right_weighted, left_weighted)
+    if not available() or np.dtype(h.dtype) not in _TARGETS or any(v.dtype != h.dtype for v in arrays):
+        return False
+    if right_weighted.ndim != 2 or left_weighted.shape != right_weighted.shape:
         return False
     rows, pairs = right_weighted.shape
-    return (1 <= rows <= MAX_OFFSETS and right_weighted.dtype == h.dtype and pairs > rows
-            and h.shape[0] == pairs + rows)
+    return (1 <= rows <= MAX_OFFSETS and pairs > rows
+            and all(v.shape == (pairs + rows,) for v in (h, q, Z)))
 
 
 def wb_tendency(h, q, Z, right_weighted, left_weighted, g, fallback):
@@ -149,7 +153,12 @@ def _kernel(g: float):
     @kernel.def_vmap
     def _batched_call(axis_size, in_batched, h, q, Z, right_weighted, left_weighted):
         """All members in one call: the kernel shares its (member, tile) items out over XLA's
-        threads, where JAX's sequential rule would loop over members with a copy of each."""
+        threads, where JAX's sequential rule would loop over members with a copy of each.
+        Batched arguments come with the member axis first; the kernel reads an argument without
+        it as shared by every member, except that both weight arrays must have it or neither."""
+        if in_batched[3] != in_batched[4]:  # one weight array per member, the other shared
+            shape = (axis_size,) + right_weighted.shape[-2:]
+            right_weighted, left_weighted = (jnp.broadcast_to(w, shape) for w in (right_weighted, left_weighted))
         return _call(g, axis_size, h, q, Z, right_weighted, left_weighted), (True, True, True)
 
     return kernel

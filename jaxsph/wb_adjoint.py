@@ -91,7 +91,7 @@ def _forward(h, q, Z, right_weighted, left_weighted, g, native):
     from .schemes import FILM_DEPTH
 
     xla = partial(_xla_forward, g=g)
-    if not (native and kernel.applies(h, right_weighted)):
+    if not (native and kernel.applies(h, q, Z, right_weighted, left_weighted)):
         return xla(h, q, Z, right_weighted, left_weighted)
     compiled = partial(kernel.wb_tendency, g=g, fallback=xla)
     return jax.lax.cond(anywhere(h <= FILM_DEPTH), xla, compiled, h, q, Z, right_weighted, left_weighted)

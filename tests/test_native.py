@@ -73,7 +73,7 @@ CASES = {
 def test_kernel_agrees_with_xla(case, dtype):
     p = jaxsph.setup(**CASES[case], dtype=dtype)
     args = kernel_inputs(p, moving_state(p, seed=5))
-    assert native.applies(args[0], args[3])
+    assert native.applies(*args)
     got, want = both(args, p.model.g)
     eps = np.finfo(dtype).eps
     for name, a, b in zip(("dh", "dq", "rate"), got, want):
@@ -96,7 +96,7 @@ def test_more_rows_than_the_kernel_holds_run_xla_code():
     """Nine stencil rows (kernel width 4.5 dx): the kernel does not apply, wb runs XLA's code."""
     p = jaxsph.setup("bump-subcritical", 300, ratio=4.5)
     args = kernel_inputs(p, moving_state(p, seed=1))
-    assert args[3].shape[0] == native.MAX_OFFSETS + 1 and not native.applies(args[0], args[3])
+    assert args[3].shape[0] == native.MAX_OFFSETS + 1 and not native.applies(*args)
     xla = jaxsph.setup("bump-subcritical", 300, ratio=4.5, scheme=WB_XLA)
     state = moving_state(p, seed=1)
     for a, b in zip(p.tendency(state)[:3], xla.tendency(state)[:3]):
@@ -180,3 +180,24 @@ def test_the_kernel_source_uses_the_schemes_depths():
     source = Path(native.__file__).with_name("native_src") / "wb_tendency.cc"
     assert f"const T dry = T({DRY_DEPTH!r});" in source.read_text()
     assert DRY_DEPTH < FILM_DEPTH
+
+
+def test_a_run_switches_to_the_kernel_when_its_films_fill_in():
+    """A lake with one dry particle: the first steps take XLA's shoreline branch, the rest the
+    kernel once the hole has filled. The run agrees with WB_XLA's to round-off, and differs from
+    it in the last bits (so the kernel did run: XLA forms fused multiply-adds, the kernel not)."""
+    runs = []
+    for scheme in ("wb", WB_XLA):
+        p = jaxsph.setup("lake-immersed", 200, scheme=scheme)
+        h = np.asarray(p.state0.h).copy()
+        h[100] = 0.0
+        start = jaxsph.State(jnp.asarray(h), p.state0.q)
+        runs.append(p.rollout(300, start, cfl=0.5).state)
+    from jaxsph.schemes import FILM_DEPTH
+
+    assert np.min(np.asarray(runs[0].h)) > FILM_DEPTH  # filled: the later steps ran the kernel
+    for a, b in zip(*runs):
+        a, b = np.asarray(a), np.asarray(b)
+        scale = np.max(np.abs(b))
+        assert np.max(np.abs(a - b)) <= 1e-12 * scale
+    assert any(np.any(np.asarray(a) != np.asarray(b)) for a, b in zip(*runs))

@@ -18,7 +18,7 @@
 // rate_i = 2 sum_j w_j |Psi_ij| max(|u_L| + c_L, |u_R| + c_R).
 //
 // Particles are taken in tiles of kTile: the per-particle and per-pair values of a tile live
-// in one small buffer per thread (Tile, about 150 kB in float64), so each input is read from
+// in one small buffer per thread (Tile, 162 kB in float64), so each input is read from
 // memory once and each output written once.
 
 #include <algorithm>
@@ -140,7 +140,7 @@ void tile(const T* h, const T* q, const T* Z, const T* rw, const T* lw, double g
 // items taken in chunks of kChunk from a shared counter by every worker until none is left
 constexpr int64_t kChunk = 2;
 // fewer items than this per thread are not split (scheduling a helper costs a few microseconds):
-// two threads from 8 tiles (3 585 particles) on; at N = 1e4 the kernel ran 1.5x faster on two
+// two threads from 8 tiles (3 585 particles) on; at N = 1e4 the kernel alone ran 1.5x faster on two
 constexpr int64_t kTilesPerThread = 4;
 
 // One call's work, shared by the caller and the helpers it schedules on XLA's pool. Its items
@@ -170,7 +170,7 @@ struct Work {
   void run() {
     std::unique_ptr<Tile<T>> t;  // allocated on the first item claimed
     for (int64_t first = next.fetch_add(kChunk); first < items; first = next.fetch_add(kChunk)) {
-      if (!t) t = std::make_unique<Tile<T>>();
+      if (!t) t.reset(new Tile<T>);  // not value-initialised: every entry is written before read
       const int64_t last = std::min(first + kChunk, items);
       for (int64_t i = first; i < last; ++i) item(i, *t);
       done.fetch_add(last - first, std::memory_order_release);
