@@ -201,3 +201,12 @@ def test_a_run_switches_to_the_kernel_when_its_films_fill_in():
         scale = np.max(np.abs(b))
         assert np.max(np.abs(a - b)) <= 1e-12 * scale
     assert any(np.any(np.asarray(a) != np.asarray(b)) for a, b in zip(*runs))
+
+
+def test_a_gpu_program_holds_no_kernel_call():
+    """lax.platform_dependent: lowered for CUDA (no GPU needed to lower), the program is XLA's
+    code; lowered for the CPU it calls the kernel."""
+    p = jaxsph.setup("dam-stoker", 200)
+    traced = jax.jit(lambda s: p.tendency(s).dh).trace(p.state0)
+    assert "jaxsph_wb_tendency" in traced.lower(lowering_platforms=("cpu",)).as_text()
+    assert "jaxsph_wb_tendency" not in traced.lower(lowering_platforms=("cuda",)).as_text()
