@@ -67,9 +67,9 @@ def child(spec: dict) -> dict:
     import jaxsph  # starts no JAX backend, so host_devices and host_threads may still act
     from jaxsph.threads import available_cores, blocked_forward, scheme_threads_from, threads_for
 
+    scheme = scheme_value(spec["scheme"])
     if not gpu:
         size = spec["n"] * max(spec.get("members", 0), 1)
-        scheme = scheme_value(spec["scheme"])
         blocked = blocked_forward(spec["n"], scheme, block=spec.get("block", "auto"))
         spec["threads"] = (threads_for(size, blocked=blocked, threads_from=scheme_threads_from(scheme))
                            if spec["cores"] == "auto" else available_cores())
@@ -90,7 +90,7 @@ def child(spec: dict) -> dict:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
     n, steps, members = spec["n"], spec["steps"], spec.get("members", 0)
-    problem = jaxsph.setup("dam-stoker", n, scheme=scheme_value(spec["scheme"]), ratio=1.3, dtype=spec["dtype"],
+    problem = jaxsph.setup("dam-stoker", n, scheme=scheme, ratio=1.3, dtype=spec["dtype"],
                            block=spec.get("block", "auto"))
     spec["block_size"] = problem.model.blocks.size if problem.model.blocks else 0
     if members:
