@@ -75,36 +75,26 @@ def _shift_into(total, values, start: int):
     return total + _pad_at(values, start, total.shape[0])
 
 
-def _xla_forward(h, q, Z, right_weighted, left_weighted, g, shoreline=None):
-    """``wb``'s XLA code. ``shoreline=None`` takes the branch ``wb`` itself chooses (shoreline
-    pairs where any particle is a film); ``True``/``False`` that branch, for a caller that has
-    already chosen (:func:`_forward`)."""
+def _xla_forward(h, q, Z, right_weighted, left_weighted, g):
     from .fluxes import hll
-    from .schemes import FILM_DEPTH, _wb_sums, fields, wb
+    from .schemes import fields, wb
 
     op = PairOperator(right_weighted, left_weighted, jnp.zeros(0, h.dtype))
-    f = fields(h, q, Z, g)
-    if shoreline is None:
-        k = wb(f, op, g, hll, custom_adjoint=False)
-    else:
-        k = _wb_sums(shoreline, g, hll, f, op, None, h <= FILM_DEPTH)
+    k = wb(fields(h, q, Z, g), op, g, hll, custom_adjoint=False)
     return k.dh, k.dq, k.rate
 
 
 def _forward(h, q, Z, right_weighted, left_weighted, g, native):
     """The XLA code, or with ``native`` the compiled kernel of :mod:`jaxsph.native` wherever no
-    particle is a shoreline film: the kernel takes the place of ``wb``'s branch without
-    shoreline pairs, in the one conditional on films (the XLA code's shoreline branch otherwise;
-    on a GPU, XLA's branch without them)."""
+    particle is a shoreline film (the XLA code's shoreline branch otherwise)."""
     from . import native as kernel
     from .schemes import FILM_DEPTH
 
-    args = (h, q, Z, right_weighted, left_weighted)
-    if not (native and kernel.applies(*args)):
-        return _xla_forward(*args, g)
-    shoreline = partial(_xla_forward, g=g, shoreline=True)
-    compiled = partial(kernel.wb_tendency, g=g, fallback=partial(_xla_forward, g=g, shoreline=False))
-    return jax.lax.cond(anywhere(h <= FILM_DEPTH), shoreline, compiled, *args)
+    xla = partial(_xla_forward, g=g)
+    if not (native and kernel.applies(h, q, Z, right_weighted, left_weighted)):
+        return xla(h, q, Z, right_weighted, left_weighted)
+    compiled = partial(kernel.wb_tendency, g=g, fallback=xla)
+    return jax.lax.cond(anywhere(h <= FILM_DEPTH), xla, compiled, h, q, Z, right_weighted, left_weighted)
 
 
 @partial(jax.custom_vjp, nondiff_argnums=(5, 6))
