@@ -1,9 +1,9 @@
-"""Build of jaxsph's one compiled kernel (jaxsph/native_src/wb_tendency.cc, :mod:`jaxsph.native`).
+"""Build of jaxsph's one compiled kernel (jaxsph/schemes/wb_tendency.cc, :mod:`jaxsph.schemes.wb_kernel`).
 
 Everything else is in pyproject.toml. The kernel is an XLA FFI handler; its headers come with
 jaxlib, a build requirement. ``optional=True``: where no C++ compiler is found (or jaxlib's
 headers are not there), the package installs without it and ``wb`` runs its XLA code
-(``jaxsph.native.available()`` says which).
+(``jaxsph.schemes.wb_kernel.available()`` says which).
 """
 
 import os
@@ -30,6 +30,6 @@ if platform.machine().lower() in ("x86_64", "amd64"):
 
 include = jaxlib_include()
 kernels = [] if include is None else [
-    Extension("jaxsph._wb_native", ["jaxsph/native_src/wb_tendency.cc"], include_dirs=[include],
+    Extension("jaxsph.schemes._wb_native", ["jaxsph/schemes/wb_tendency.cc"], include_dirs=[include],
               extra_compile_args=FLAGS, language="c++", optional=True)]
 setup(ext_modules=kernels)

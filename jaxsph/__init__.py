@@ -8,30 +8,33 @@ provides with ``jax_enable_x64`` on: call :func:`enable_x64` (or
 problem requested while x64 is off is refused, not silently run in float32.
 """
 
-from . import status
 from ._compile import COMPILER_OPTIONS
 from ._errors import JaxsphError
-from .accuracy_cost import accuracy_cost_study
 from .api import Problem, Result, check_params, check_state, run, setup, simulate
-from .boundaries import Inflow, Outflow, Periodic, Transmissive, Wall
-from .budget import WaterBudget, water_budget
-from .calibration import (Bump, Calibration, EffectCoefficient, FinalState, Gauges, InitialDepth, KernelWidth,
-                          Snapshots, Topography, calibrate, ensemble, lake_at_rest)
-from .ensembles import ensemble_rollout, host_devices
-from .ensembles import stack as stack_members
 from .effects import EFFECTS, Chezy, DarcyWeisbach, EffectFields, Manning, Rain, Term
-from .fluxes import FLUXES
-from .integrators import INTEGRATORS, ExplicitRK
-from .kernels import KERNELS, Kernel, get_kernel
 from .model import Model, Params, State, enable_x64, make_model
-from .particles import ParticleSet, from_positions, jittered, lattice
 from .scenes import SCENES, Scene, get_scene, load_scene_file
 from .schemes import SCHEMES, get_scheme
-from .solver import Rollout, integrate, rollout, step
-from .stability import stability_study
-from .status import Status
-from .threads import host_threads, threads_for
-from .weights import WEIGHTS, FiniteVolumeParticles, KernelGradients, Voronoi, get_weights
+from .schemes.fluxes import FLUXES
+from .space.boundaries import Inflow, Outflow, Periodic, Transmissive, Wall
+from .space.kernels import KERNELS, Kernel, get_kernel
+from .space.particles import ParticleSet, from_positions, jittered, lattice
+from .space.weights import WEIGHTS, FiniteVolumeParticles, KernelGradients, Voronoi, get_weights
+from .stepping import status
+from .stepping.driver import integrate
+from .stepping.ensembles import ensemble_rollout, host_devices
+from .stepping.ensembles import stack as stack_members
+from .stepping.integrators import INTEGRATORS, ExplicitRK
+from .stepping.rollout import Rollout, rollout
+from .stepping.status import Status
+from .stepping.step import step
+from .stepping.threads import threads_for
+from .studies.accuracy_cost import accuracy_cost_study
+from .studies.budget import WaterBudget, water_budget
+from .studies.calibration import Calibration, calibrate, ensemble
+from .studies.fits import Bump, EffectCoefficient, InitialDepth, KernelWidth, Topography, lake_at_rest
+from .studies.observations import FinalState, Gauges, Snapshots
+from .studies.stability import stability_study
 
 __version__ = "0.1.0"
 
@@ -39,7 +42,7 @@ __all__ = [
     "COMPILER_OPTIONS", "EFFECTS", "FLUXES", "INTEGRATORS", "KERNELS", "SCENES", "SCHEMES", "WEIGHTS",
     "Bump", "Calibration", "EffectCoefficient", "FinalState", "Gauges", "InitialDepth", "KernelWidth",
     "Snapshots", "Topography", "calibrate", "ensemble", "lake_at_rest",
-    "ensemble_rollout", "host_devices", "host_threads", "stack_members", "threads_for",
+    "ensemble_rollout", "host_devices", "stack_members", "threads_for",
     "Chezy", "DarcyWeisbach", "accuracy_cost_study", "EffectFields", "ExplicitRK", "FiniteVolumeParticles", "Inflow",
     "JaxsphError", "Kernel", "KernelGradients", "Manning", "Model", "Outflow", "ParticleSet", "Params", "Periodic", "Problem", "Rain",
     "Result", "Rollout", "Scene", "State", "Status", "Term", "Transmissive", "Voronoi", "Wall", "WaterBudget",

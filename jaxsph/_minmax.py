@@ -2,11 +2,10 @@
 and ``jnp.maximum``.
 
 XLA's CPU backend lowers ``lax.min``/``lax.max`` to LLVM's ``llvm.minimum``/``llvm.maximum``, which
-must propagate NaN and order signed zeros; in the development machine's vector code each costs
-several instructions. A compare and a select cost two. Measured on that machine (one core,
-float64, N = 1e5, 15 rounds of ``max(x b, d) - min(a, x)`` in one fused loop): 9.0 ns per element
-with ``jnp.maximum``/``jnp.minimum``, 4.1 ns with these. ``wb``'s pair terms hold some twenty
-minima and maxima per pair (wave speeds, the pair's datum, the CFL speed).
+must propagate NaN and order signed zeros; in vector code each costs several instructions. A
+compare and a select cost two, so a loop of minima and maxima runs faster with these (measured:
+``docs/lab-notes.md``). ``wb``'s pair terms hold some twenty minima and maxima per pair (wave
+speeds, the pair's datum, the CFL speed).
 
 Values: ``minimum(a, b) = b if b < a else a`` and ``maximum(a, b) = b if b > a else a``. For
 numbers they equal ``jnp.minimum``/``jnp.maximum`` exactly (one of the two arguments is returned
@@ -25,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 
-def _share(x, result, other):
+def share(x, result, other):
     """How much of ``result``'s tangent is ``x``'s: 1 where ``x`` alone is selected, 1/2 on a
     tie, 0 otherwise (JAX's rule for ``lax.min``/``lax.max``)."""
     return jnp.where(x == result, jnp.where(other == result, 0.5, 1.0), 0.0)
@@ -47,7 +46,7 @@ def _jvp(fn, primals, tangents):
     a, b = primals
     t_a, t_b = tangents
     result = fn(a, b)
-    return result, t_a * _share(a, result, b) + t_b * _share(b, result, a)
+    return result, t_a * share(a, result, b) + t_b * share(b, result, a)
 
 
 minimum.defjvp(lambda primals, tangents: _jvp(minimum, primals, tangents))

@@ -1,21 +1,22 @@
 """Store pair terms before the pair sums read them: a fusion boundary for XLA's CPU backend.
 
 A pair sum reads each pair term twice, at the pair's left particle ``a`` and at its right one
-``a + k`` (:func:`jaxsph.operators.pair_sum`). XLA fuses a chain of cheap elementwise operations
-into every kernel that reads it. Left to itself it computed the whole pair computation (frames,
-speeds, flux, upwind fraction: a few hundred operations) again for each read, inside a loop
-over particles that also picks the shifted positions and does not vectorise. On the 2-core
-development machine (bump-subcritical, N = 1 000) the two kernels of ``wb``'s pair sums were
-45 % of a forward step, and the kernels that sum the cotangents of the hand-written reverse
-mode (:mod:`jaxsph.wb_adjoint`) back onto the particles were 45 % of a backward step.
+``a + k`` (:func:`jaxsph.space.operators.pair_sum`). XLA fuses a chain of cheap elementwise
+operations into every kernel that reads it. Left to itself it computed the whole pair computation
+(frames, speeds, flux, upwind fraction: a few hundred operations) again for each read, inside a
+loop over particles that also picks the shifted positions and does not vectorise. Those loops
+then took a large share of a step: the kernels of ``wb``'s pair sums in the forward step, and
+the kernels that sum the cotangents of the hand-written reverse mode
+(:mod:`jaxsph.schemes.wb_adjoint`) back onto the particles in the backward step (measured:
+``docs/lab-notes.md``).
 
 No fusion crosses a conditional: its operands are stored before it runs. :func:`stored_then`
 runs ``fn`` as the taken branch of a ``lax.cond`` whose predicate is true for every value
 (``x == x`` or ``x != x``, NaN included) and which XLA cannot fold. The other branch returns
 zeros and is never taken. Derivatives go through as through any ``lax.cond``. Values agree with
 ``fn(operands)`` to round-off: inside a kernel XLA may contract a multiply and an add into one
-fused multiply-add, which a stored product cannot join (``tests/test_stored.py``: bitwise on a
-moving bump, 4.6 eps in three entries of ``dq`` on Thacker's bowl). Equal free surfaces still
+fused multiply-add, which a stored product cannot join (``tests/schemes/test_stored.py``; the
+differences seen: ``docs/lab-notes.md``). Equal free surfaces still
 give exactly zero pair terms, so lakes at rest stay exact. Under ``vmap`` the predicate is
 batched and JAX turns the conditional into a select of both branches: values are unchanged,
 the boundary is gone, and the zeros cost a fill.
@@ -25,13 +26,14 @@ multi-output fusion there), so each stored array is computed in its own loop fro
 its inputs were stored in. What to store is therefore a trade: ``wb`` stores each row's mass
 flux, momentum flux, ``dp`` and upwind candidates and lets the sums form the pair terms from
 them, since storing its four pair terms computed the flux again in each of their loops (see
-:func:`jaxsph.schemes._wb_sums`; 1.3-1.4x on the whole step, 2026-12-21).
+:func:`jaxsph.schemes.wb._wb_sums`; the whole step is faster for it, measured:
+``docs/lab-notes.md``).
 
-Used by ``wb``, ``hydrostatic``, ``naive`` and ``hydrodynamic`` (2026-12-20, side-by-side
-runs of ``benchmarks/throughput.py``: ``hydrodynamic`` 2-3.4x faster at N = 1e4-1e6 on one
-core and on two; ``hydrostatic`` and ``naive`` within that day's noise, README "Benchmarks").
-Not by ``poster``: its flat wet regions are exactly at rest only when the sums are fused with
-the pair terms (stored, ``dq`` is 4.4e-17 there).
+Used by ``wb``, ``hydrostatic``, ``naive`` and ``hydrodynamic`` (``hydrodynamic``, whose pair
+computation is the heaviest, gains most; for ``hydrostatic`` and ``naive`` the change was within
+the noise of the measurement: ``docs/lab-notes.md``). Not by ``poster``: its flat wet regions
+are exactly at rest only when the sums are fused with the pair terms (stored, ``dq`` is 4.4e-17
+there).
 """
 
 from __future__ import annotations

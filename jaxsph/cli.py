@@ -1,6 +1,6 @@
 """Command line: ``jaxsph list``, ``jaxsph run SCENE ...``, ``jaxsph demo``, ``jaxsph study NAME``.
 
-A thin layer over :func:`jaxsph.simulate` and :func:`jaxsph.studies.demo`. Bad input prints
+A thin layer over :func:`jaxsph.simulate` and :func:`jaxsph.studies.demo.demo`. Bad input prints
 one line ``jaxsph: error: ...`` and exits with status 2; no traceback.
 """
 
@@ -12,7 +12,25 @@ import re
 import sys
 from pathlib import Path
 
+from .api import DEFAULT_CFL, DEFAULT_PARTICLES, DEFAULT_RATIO, simulate
+from ._compat import backends_started
 from ._errors import JaxsphError
+from .effects import EFFECTS, describe
+from .model import enable_x64
+from .scenes import SCENES, get_scene
+from .schemes import DEFAULT_SCHEME, SCHEMES, VARIANTS, wb_kernel
+from .schemes.fluxes import DEFAULT_FLUX, FLUXES
+from .space.kernels import DEFAULT_KERNEL, KERNELS
+from .space.reconstruction import DEFAULT_LIMITER, LIMITERS
+from .space.weights import WEIGHTS
+from .stepping.integrators import DEFAULT_INTEGRATOR, INTEGRATORS
+from .stepping.threads import blocked_forward, check_threads, scheme_threads_from, threads_for
+from .studies import plotting
+from .studies.accuracy_cost import (DEFAULT_SCENES, DEFAULT_SCHEMES, DEFAULT_SIZES, QUICK_SCHEMES,
+                                    accuracy_cost_study, default_methods, orders_markdown, pairs_table,
+                                    write_accuracy_cost)
+from .studies.demo import demo
+from .studies.stability import CRITERIA, markdown_table, stability_study, summary, write_stability
 
 
 class _Parser(argparse.ArgumentParser):
@@ -23,13 +41,6 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _listing() -> str:
-    from .fluxes import DEFAULT_FLUX, FLUXES
-    from .integrators import DEFAULT_INTEGRATOR, INTEGRATORS
-    from .kernels import DEFAULT_KERNEL, KERNELS
-    from .effects import EFFECTS, describe
-    from .scenes import SCENES
-    from .schemes import DEFAULT_SCHEME, SCHEMES
-    from .weights import WEIGHTS
 
     lines = [f"scenes:  {'':20s} {'kind':9s} {'effects':32s} description"]
     lines += [f"  {name:20s} {s.kind:9s} {describe(s.effects):32s} {s.description}"
@@ -43,14 +54,14 @@ def _listing() -> str:
     lines.append("kernels:      " + ", ".join(KERNELS) + f"   (default {DEFAULT_KERNEL})")
     lines.append("integrators:  " + ", ".join(INTEGRATORS) + f"   (default {DEFAULT_INTEGRATOR})")
     lines.append("fluxes:       " + ", ".join(FLUXES) + f"   (default {DEFAULT_FLUX})")
-    from .reconstruction import DEFAULT_LIMITER, LIMITERS
-    from .schemes import SCHEMES as _SCHEMES
 
-    second = ", ".join(n for n, s in _SCHEMES.items() if 2 in s.orders)
+    second = ", ".join(n for n, s in SCHEMES.items() if 2 in s.orders)
     lines.append("limiters:     " + ", ".join(LIMITERS) + f"   (default {DEFAULT_LIMITER}; --order 2 for {second})")
-    from . import native
 
-    lines.append("wb kernel:    " + ("compiled (jaxsph.native: first order, HLL, CPU)" if native.available()
+    lines.append("variants:     " + ", ".join(f"{name} ({v.summary.rsplit('(', 1)[-1].rstrip(')')})"
+                                             for name, v in VARIANTS.items()))
+    lines.append("wb kernel:    " + ("compiled (jaxsph.schemes.wb_kernel: first order, HLL, CPU)"
+                                     if wb_kernel.available()
                                      else "not built (no C++ compiler at install): wb runs its XLA code"))
     lines.append("effects:      " + ", ".join(f"jaxsph.{e}" for e in EFFECTS)
                  + "   (values in Scene.effects)")
@@ -58,31 +69,33 @@ def _listing() -> str:
 
 
 THREADS_HELP = ("threads of XLA's CPU pool: a number, or auto (default: one thread for small problems, "
-                "where hand-offs between threads cost more than they save; see jaxsph.threads)")
+                "where hand-offs between threads cost more than they save; see jaxsph.stepping.threads)")
 
 
 def _choose_threads(option: str, n_particles: int, blocked: bool = False, scheme=None, order=1,
                     flux="hll") -> None:
-    """Size XLA's CPU thread pool for this command (before anything starts JAX's backend).
-    ``auto`` is :func:`jaxsph.threads.threads_for` (``blocked``: the run's model is evaluated in
-    blocks; ``scheme``: its ``threads_from`` at this ``order`` with this ``flux``); it is skipped where a backend already runs
-    (``main`` called from a program that uses JAX), an explicit count is not."""
-    from .threads import backend_started, host_threads, scheme_threads_from, threads_for
-
+    """Size XLA's CPU thread pool for this command's process: ``NPROC``, which XLA reads when its
+    CPU backend starts (nothing else in jaxsph writes the environment). ``auto`` is
+    :func:`jaxsph.stepping.threads.threads_for` (``blocked``: the run's model is evaluated in blocks;
+    ``scheme``: its ``threads_from`` at this ``order`` with this ``flux``). Where a backend already
+    runs (``main`` called from a program that uses JAX) the pool is fixed: ``auto`` leaves it, and
+    an explicit count that differs from it is refused."""
     if option == "auto":
-        if not backend_started():  # a bad N or scheme is refused later, by name
-            host_threads(threads_for(max(int(n_particles), 1), blocked=blocked,
-                                     threads_from=None if scheme is None else scheme_threads_from(scheme, order, flux)))
-        return
-    host_threads(option)
+        if backends_started():
+            return
+        count = threads_for(max(int(n_particles), 1), blocked=blocked,
+                            threads_from=None if scheme is None else scheme_threads_from(scheme, order, flux))
+    else:
+        count = check_threads(option)
+        if backends_started():
+            if os.environ.get("NPROC") != str(count):
+                raise JaxsphError(f"--threads {count}: JAX's CPU backend already runs with the thread "
+                                  "pool it started with; set NPROC before the program starts JAX")
+            return
+    os.environ["NPROC"] = str(count)
 
 
 def _parser() -> argparse.ArgumentParser:
-    from .api import DEFAULT_CFL, DEFAULT_PARTICLES, DEFAULT_RATIO
-    from .fluxes import DEFAULT_FLUX
-    from .integrators import DEFAULT_INTEGRATOR
-    from .kernels import DEFAULT_KERNEL
-    from .schemes import DEFAULT_SCHEME
 
     p = _Parser(prog="jaxsph", description="Well-balanced SPH-FV shallow-water solver (JAX).")
     sub = p.add_subparsers(dest="command", metavar="{list,run,demo,study}", parser_class=_Parser)
@@ -122,7 +135,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--dtype", default="float64")
     run.add_argument("--block", default="auto",
                      help="particles per block of the first-order pair sums: auto (default: blocks of "
-                          "at most 16384 from 250000 particles on), none, or a number; see jaxsph.blocks")
+                          "at most 16384 from 250000 particles on), none, or a number; see jaxsph.schemes.blocks")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--threads", default="auto", help=THREADS_HELP)
 
@@ -165,7 +178,8 @@ def _plot_formats() -> set[str]:
 
 
 def _block(text: str):
-    """``--block``: "auto", "none" or a number of particles (checked by :func:`jaxsph.blocks.check_block`)."""
+    """``--block``: "auto", "none" or a number of particles (checked by
+    :func:`jaxsph.schemes.blocks.check_block`)."""
     text = str(text).strip().lower()
     if text in ("auto", "none"):
         return None if text == "none" else "auto"
@@ -209,8 +223,6 @@ def _output_file(option: str, path: str | None, stem: str, suffix: str) -> Path 
 
 
 def _run(args) -> None:
-    from .api import simulate
-    from .scenes import get_scene
 
     scene = get_scene(args.scene)
     stem = re.sub(r"[^\w.-]", "_", f"{scene.name}-{args.scheme}")
@@ -227,22 +239,21 @@ def _run(args) -> None:
     if r.converged is not None:
         state = "steady" if r.converged else "NOT steady (maximum time reached)"
         status = f", residual {r.residual:.2e}: {state}"
-    from .effects import describe
 
     effects = describe(r.scene_spec.effects)
     order = "" if r.order == 1 else f", order 2 ({r.limiter})"
     print(f"{r.scene}: scheme {r.scheme}{order}, weights {r.weights}, N = {r.n}, effects {effects}, t = {r.t:.6g} s, "
           f"{r.steps} steps{f' (+{r.rejected} retried)' if r.rejected else ''}, {r.wall_time:.2f} s "
           f"(+{r.compile_time:.2f} s compile){status}")
+    print(f"forward tendency: {r.kernel_path}")
     if r.exact() is not None:
         print(f"L1 error of h against the exact solution: {r.l1_error():.4e}")
     if out is not None:
         r.save_npz(out)
         print(f"wrote {out}")
     if plot is not None:
-        from .plotting import plot_profile
 
-        plot_profile(r, str(plot))
+        plotting.plot_profile(r, str(plot))
         print(f"wrote {plot}")
 
 
@@ -265,9 +276,6 @@ def _items(text, kind=str, option=""):
 
 def _accuracy_cost(args) -> int:
     """``jaxsph study accuracy-cost``: the sweep, its tables and (with --out) its files."""
-    from .accuracy_cost import (DEFAULT_SCENES, DEFAULT_SCHEMES, DEFAULT_SIZES, QUICK_SCHEMES,
-                                accuracy_cost_study, default_methods, orders_markdown, pairs_table,
-                                write_accuracy_cost)
 
     schemes = _items(args.schemes, option="schemes") or (QUICK_SCHEMES if args.quick else DEFAULT_SCHEMES)
     methods = default_methods(schemes, orders=_items(args.orders, int, "orders") or (1, 2),
@@ -293,7 +301,6 @@ def _study(args) -> int:
     ``jaxsph study accuracy-cost``."""
     if args.study not in STUDIES:
         raise JaxsphError(f"unknown study {args.study!r}; choose one of: {', '.join(STUDIES)}")
-    from .stability import CRITERIA, markdown_table, stability_study, summary, write_stability
 
     if args.out is not None:
         if not args.out.strip():
@@ -323,8 +330,6 @@ def _study(args) -> int:
 
 
 def main(argv=None) -> int:
-    from . import enable_x64
-
     enable_x64()  # the program's own global setting: float64 runs need JAX's x64 mode
     try:
         args = _parser().parse_args(argv)
@@ -333,8 +338,6 @@ def main(argv=None) -> int:
         if args.command == "list":
             print(_listing())
         elif args.command == "run":
-            from .threads import blocked_forward
-
             blocked = blocked_forward(args.particles, args.scheme, args.order, args.limiter, _block(args.block),
                                       args.flux)
             _choose_threads(args.threads, args.particles, blocked, args.scheme, args.order, args.flux)
@@ -342,8 +345,6 @@ def main(argv=None) -> int:
         elif args.command == "study":
             return _study(args)
         else:
-            from .studies import demo
-
             if args.particles < 20:
                 raise JaxsphError(f"demo needs at least 20 particles, got {args.particles}")
             _choose_threads(args.threads, args.particles)
@@ -353,8 +354,6 @@ def main(argv=None) -> int:
         print(f"jaxsph: error: {err}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # e.g. jaxsph list | head: the reader left, nothing to report
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except OSError as err:

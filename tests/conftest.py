@@ -1,6 +1,7 @@
 """Shared test set-up: float64 everywhere (the tests switch JAX's x64 mode on; importing jaxsph
 does not) and helpers."""
 
+import contextlib
 import dataclasses
 import os
 from pathlib import Path
@@ -25,6 +26,28 @@ if _CACHE != "off":
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 EPS = float(np.finfo(np.float64).eps)
+
+#: JAX's public monitoring events (``jax.monitoring``) for one trace and one backend compilation
+#: (a hit of the persistent compilation cache included); each names its function
+TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"
+COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+
+
+@contextlib.contextmanager
+def compile_events():
+    """Collect the ``(event, function name)`` of every trace and backend compilation inside the
+    block (an empty list: nothing was traced or compiled)."""
+    seen = []
+
+    def listener(name, duration, **kwargs):
+        if name in (TRACE_EVENT, COMPILE_EVENT):
+            seen.append((name, kwargs.get("fun_name")))
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield seen
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
 
 # Two tiers. The default run (the README's test command, what CI runs) checks every claim on
 # at least one case of each option it names (scheme, integrator, dtype, weight family, kernel,
@@ -91,3 +114,21 @@ def share_model(problems: dict) -> dict:
     for p in problems.values():  # the models differ at most in the (unused) ghost topography
         assert dataclasses.replace(p.model, ghost_topography=model.ghost_topography) == model
     return {name: dataclasses.replace(p, model=model) for name, p in problems.items()}
+
+
+def zeroth_moment(op):
+    """``S_i = sum_j w_j Psi_ij`` (0 for a consistent gradient; the poster's defect)."""
+    from jaxsph.space.operators import pair_sum
+
+    ones = [jax.numpy.ones(op.right_weighted.shape[1], op.right_weighted.dtype)] * op.offsets
+    return pair_sum(op, ones, ones)
+
+
+#: the built-in lakes at rest
+LAKES = ["lake-immersed", "lake-emerged", "lake-step"]
+
+
+def run_lakes(problems, n_steps, **options):
+    """``run_steps`` of every lake through one jitted rollout: ``{scene: (h, q)}``."""
+    rollout = jax.jit(lambda s, p: next(iter(problems.values())).rollout(n_steps, s, p, **options).state)
+    return {scene: tuple(np.asarray(v) for v in rollout(p.state0, p.params)) for scene, p in problems.items()}

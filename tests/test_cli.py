@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from jaxsph.cli import main
+from jaxsph.schemes import wb_kernel
 
 
 def run_cli(*args):
@@ -32,7 +33,8 @@ def test_run_steady_scene_with_options(tmp_path, capsys):
                  "--integrator", "ssprk2", "--jitter", "0.2", "--cfl", "0.5", "--out", str(out),
                  "--plot", str(png), "--quiet"])
     assert code == 0
-    assert "steady" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "steady" in text and "forward tendency: XLA code (scheme fv)" in text
     assert png.read_bytes()[:4] == b"\x89PNG"
     assert np.load(out)["h"].shape == (60,)
 
@@ -42,7 +44,11 @@ def test_run_with_fvpm_weights(tmp_path, capsys):
     code = main(["run", "dam-stoker", "--particles", "60", "--jitter", "0.3", "--weights", "fvpm",
                  "--t-final", "1", "--out", str(out), "--quiet"])
     assert code == 0
-    assert "weights fvpm" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "weights fvpm" in text
+    # the kernel path that ran, named (wb, first order, HLL, float64, at most 8 stencil rows)
+    assert ("forward tendency: compiled kernel" if wb_kernel.available()
+            else "forward tendency: XLA code (the compiled kernel was not built") in text
     data = np.load(out)
     assert str(data["weights"]) == "fvpm" and abs(float(np.sum(data["w"])) - 10.0) < 1e-12
 
@@ -52,7 +58,9 @@ def test_run_second_order(tmp_path, capsys):
     code = main(["run", "simple-wave", "--particles", "60", "--order", "2", "--limiter", "vanalbada",
                  "--integrator", "ssprk3", "--out", str(out), "--quiet"])
     assert code == 0
-    assert "order 2 (vanalbada)" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "order 2 (vanalbada)" in text
+    assert "forward tendency: XLA code (the compiled kernel is first order only)" in text
     data = np.load(out)
     assert int(data["order"]) == 2 and str(data["limiter"]) == "vanalbada"
     assert main(["run", "dam-stoker", "--scheme", "poster", "--order", "2", "--quiet"]) == 2
@@ -65,9 +73,7 @@ def test_list(capsys):
     for word in ["lake-emerged", "bump-shock", "dam-ritter", "wb", "poster", "naive",
                  "hydrostatic", "fv", "fvpm", "wendland-c2", "cubic-spline", "ssprk3"]:
         assert word in text
-    from jaxsph import native
-
-    assert ("wb kernel:    compiled" if native.available() else "wb kernel:    not built") in text
+    assert ("wb kernel:    compiled" if wb_kernel.available() else "wb kernel:    not built") in text
 
 
 @pytest.mark.parametrize("args, message", [

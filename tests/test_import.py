@@ -28,9 +28,9 @@ def profile(frame, event, arg):
 sys.setprofile(profile)
 import jaxsph
 sys.setprofile(None)
-from jax._src import xla_bridge
+from jaxsph._compat import backends_started
 out = {"x64_after_import": bool(jax.config.read("jax_enable_x64")),
-       "backend_started_at_import": bool(xla_bridge.backends_are_initialized()),
+       "backend_started_at_import": backends_started(),
        "shock_solver_calls_at_import": len(calls)}
 
 def refusal(fn):

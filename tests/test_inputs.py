@@ -1,4 +1,4 @@
-"""Bad input is refused up front, in one line, never with a traceback or a hang (issue 8).
+"""Bad input is refused up front, in one line, never with a traceback or a hang.
 
 The CLI cases run ``jaxsph.cli.main`` in-process (fast); those that could hang, and the broken
 pipe, run ``python -m jaxsph`` in a subprocess with a timeout. Python-API cases check the same
@@ -19,11 +19,11 @@ import jaxsph
 from jaxsph import JaxsphError
 from jaxsph.api import bytes_per_particle, physical_memory
 from jaxsph.cli import main
-from jaxsph.kernels import get_kernel
+from jaxsph.space.kernels import get_kernel
 from jaxsph.model import State
-from jaxsph.particles import ParticleSet, from_positions, lattice
+from jaxsph.space.particles import ParticleSet, from_positions, lattice
 from jaxsph.scenes import SCENES, bump
-from jaxsph.weights import get_weights
+from jaxsph.space.weights import get_weights
 
 SMALL = ["run", "dam-stoker", "--particles", "40", "--t-final", "0.05", "--quiet"]
 HANG_TIMEOUT = 90  # s: a correct run or refusal takes a few seconds (JAX import + compile)

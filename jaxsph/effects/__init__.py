@@ -1,4 +1,4 @@
-"""Effects a scene declares: physical terms added to the scheme's right-hand side (DESIGN section 8).
+"""Effects a scene declares: physical terms added to the scheme's right-hand side.
 
 A scene lists its effects as values, e.g. ``(Manning(0.033), Rain(1e-5))``. The model's
 right-hand side is the scheme's pair sums plus exactly the declared effects' terms, summed in
@@ -16,7 +16,7 @@ An effect is a small frozen value with
 
 A :class:`Term` holds explicit additions to ``dh/dt`` and ``dq/dt`` and, for stiff terms, a
 non-negative *damping rate* ``k`` of the discharge (``dq/dt = -k q``). The integrators apply
-damping semi-implicitly in every Euler sub-step of length ``dt`` (:mod:`jaxsph.integrators`)::
+damping semi-implicitly in every Euler sub-step of length ``dt`` (:mod:`jaxsph.stepping.integrators`)::
 
     q_new = (q + dt L_q) / (1 + dt k)
 

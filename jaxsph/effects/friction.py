@@ -1,4 +1,4 @@
-"""Bottom friction, applied semi-implicitly (DESIGN section 8; Delestre et al. 2013, SWASHES 3.2).
+"""Bottom friction, applied semi-implicitly (Delestre et al. 2013, SWASHES 3.2).
 
 Each law is a friction slope ``S_f`` in the momentum equation ``dq/dt = ... + S_f`` of the form
 ``S_f = -k(h, q) q`` with a damping rate ``k >= 0``:
@@ -12,7 +12,7 @@ Darcy-Weisbach ``f`` ``-f q |q| / (8 h^2)``               ``f |q| / (8 h^2)``
 =================== ===================================== ======================================
 
 The integrators apply ``k`` semi-implicitly, ``q_new = (q + dt L_q) / (1 + dt k)`` (see
-:mod:`jaxsph.integrators`): friction alone then gives ``q_new = q / (1 + dt k)``, which keeps the
+:mod:`jaxsph.stepping.integrators`): friction alone then gives ``q_new = q / (1 + dt k)``, which keeps the
 sign of ``q``, never increases ``|q|`` and stays finite as ``h -> 0``. The depth in ``k`` is
 taken as ``max(h, DRY_DEPTH)`` (``1e-10`` m), so ``k`` is finite on dry particles too. At rest
 (``q = 0``) the rate is exactly 0 and the update divides by exactly 1: the lake at rest stays
@@ -35,8 +35,9 @@ from ._base import Term
 def cube_root(h):
     """``h^(1/3)`` for ``h > 0``: a single-precision estimate refined by two Newton steps
     ``y <- y - (y^3 - h) / (3 y^2)`` in the working precision (relative error ~1e-7, then ~1e-14,
-    then a few ulps). On XLA:CPU this is about 4x cheaper than ``jnp.cbrt`` in float64, and its
-    gradient is that of the converged root (the Newton map is flat at its fixed point)."""
+    then a few ulps). On XLA:CPU this is cheaper than ``jnp.cbrt`` in float64 (measured:
+    ``docs/lab-notes.md``), and its gradient is that of the converged root (the Newton map is
+    flat at its fixed point)."""
     y = jnp.exp(jnp.log(h.astype(jnp.float32)) / 3.0).astype(h.dtype)
     for _ in range(2):
         y = y - (y * y * y - h) / (3.0 * y * y)

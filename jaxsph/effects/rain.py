@@ -1,4 +1,4 @@
-"""Rain: a mass source ``dh/dt += R(t, x)`` (DESIGN section 8; SWASHES section 3.3 uses the same).
+"""Rain: a mass source ``dh/dt += R(t, x)`` (as in SWASHES, Delestre et al. 2013, section 3.3).
 
 ``R(t, x_i) = rate_i * schedule(t)`` in metres per second, where
 

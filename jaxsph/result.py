@@ -1,0 +1,102 @@
+"""The outcome of a forward run: :class:`Result`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._errors import JaxsphError
+from .effects import describe
+from .scenes import Scene, get_scene
+from .space import norms
+from .stepping.status import Status
+
+
+@dataclass
+class Result:
+    """Outcome of :func:`simulate`. Arrays are NumPy, over the interior particles (sorted)."""
+
+    scene: str
+    scheme: str
+    integrator: str
+    kernel: str
+    weights: str
+    ratio: float
+    jitter: float
+    x: np.ndarray
+    w: np.ndarray
+    h: np.ndarray
+    q: np.ndarray
+    Z: np.ndarray
+    t: float
+    steps: int
+    residual: float
+    converged: bool | None
+    wall_time: float
+    compile_time: float
+    times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    history_h: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    history_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    scene_def: Scene | None = field(default=None, repr=False)
+    share: np.ndarray | None = None  # hydrodynamic share per particle at the end (Problem.share)
+    order: int = 1  # spatial order (2: limited reconstruction, see jaxsph.space.reconstruction)
+    limiter: str | None = None  # the reconstruction's limiter (order 2)
+    status: Status | None = None  # the run's status (only non-fatal flags: a failed run raises)
+    rejected: int = 0  # CFL steps retried because a later stage broke the CFL condition
+    kernel_path: str = ""  # where the scheme's forward tendency ran (Model.kernel_path.reason)
+
+    @property
+    def n(self) -> int:
+        return int(self.x.size)
+
+    @property
+    def H(self) -> np.ndarray:
+        return self.h + self.Z
+
+    @property
+    def u(self) -> np.ndarray:
+        return np.where(self.h > 0, self.q / np.where(self.h > 0, self.h, 1.0), 0.0)
+
+    @property
+    def scene_spec(self) -> Scene:
+        """The scene definition: the one the run used, else the registered one of that name."""
+        return self.scene_def if self.scene_def is not None else get_scene(self.scene)
+
+    def exact(self, t: float | None = None):
+        """Exact ``(h, q)`` at the particles (``None`` if the scene has none)."""
+        sc = self.scene_spec
+        if sc.exact is None:
+            return None
+        return sc.exact(self.x, self.Z, self.t if t is None else t)
+
+    def l1_error(self) -> float:
+        """``(1/L) sum_i w_i |h_i - h_exact(x_i)|``."""
+        ref = self.exact()
+        if ref is None:
+            raise JaxsphError(f"scene {self.scene!r} has no exact solution")
+        return norms.l1(self.w, self.h - ref[0])
+
+    def gauges(self):
+        """``(positions, times, h, q)`` at the scene's gauges, from the saved frames (run with
+        ``save_every``); ``h`` and ``q`` have shape ``(len(times), len(positions))`` and are
+        linear interpolations between the particles."""
+        positions = np.asarray(self.scene_spec.gauges, dtype=np.float64)
+        if positions.size == 0:
+            raise JaxsphError(f"scene {self.scene!r} declares no gauges")
+        if self.times.size == 0:
+            raise JaxsphError("gauge series need saved frames: run with save_every")
+        h = np.stack([np.interp(positions, self.x, frame) for frame in self.history_h])
+        q = np.stack([np.interp(positions, self.x, frame) for frame in self.history_q])
+        return positions, self.times, h, q
+
+    def save_npz(self, path) -> None:
+        np.savez(
+            path, x=self.x, w=self.w, h=self.h, q=self.q, Z=self.Z, t=np.float64(self.t),
+            steps=np.int64(self.steps), residual=np.float64(self.residual),
+            times=self.times, history_h=self.history_h, history_q=self.history_q,
+            scene=self.scene, scheme=self.scheme, integrator=self.integrator, kernel=self.kernel,
+            weights=self.weights, order=np.int64(self.order), limiter=str(self.limiter),
+            ratio=np.float64(self.ratio), jitter=np.float64(self.jitter),
+            effects=describe(self.scene_spec.effects),
+        )

@@ -1,0 +1,32 @@
+"""What a scheme is to the rest of jaxsph: a named right-hand side and the facts a study needs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+
+@dataclass(frozen=True)
+class Scheme:
+    """A named space discretisation and the facts a study needs about it.
+
+    ``tendency(fields, operator, g, flux[, pairs])`` returns the :class:`~jaxsph.schemes.Tendency`
+    of the pair sums over the extended :class:`~jaxsph.schemes.Fields` (``pairs``: the midpoint
+    states of a second-order reconstruction, for schemes with order 2 in ``orders``).
+    """
+
+    name: str
+    tendency: Callable
+    weights: object  # its default weight family (jaxsph.space.weights) on a lattice
+    summary: str
+    datum_free: bool = True  # uses differences of Z only: any datum, negative Z included
+    share: Callable | None = None  # (fields, operator, g) -> per-particle reconstruction share
+    orders: tuple = (1, 2)  # spatial orders it supports (2: tendency(..., pairs) takes
+    #                         the midpoint states of jaxsph.space.reconstruction.Muscl)
+    blocks: bool = False  # may be evaluated block by block over the particles (schemes.blocks):
+    #                       only schemes whose tendency at a particle reads nothing beyond its
+    #                       stencil, and whose exactness survives (poster's does not)
+    threads_from: int | None = None  # forward runs of at least this many particles use every
+    #                                   core (stepping.threads.threads_for); None: the size rule there
+    native: bool = False  # its first-order HLL forward pass may run the compiled kernel
+    #                       (schemes.wb_kernel.kernel_path decides where it does)

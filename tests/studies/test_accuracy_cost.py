@@ -1,0 +1,53 @@
+"""The accuracy-cost study (``jaxsph study accuracy-cost``): its files, their columns, and that
+the errors it measures fall under refinement."""
+
+import csv
+
+import pytest
+
+import jaxsph
+from jaxsph import cli
+from jaxsph.studies.accuracy_cost import COLUMNS, Method, plan
+
+
+def test_quick_study_writes_runs_orders_and_figure(tmp_path, capsys):
+    out = tmp_path / "ac"
+    assert cli.main(["study", "accuracy-cost", "--quick", "--out", str(out), "--quiet", "--repeats", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "Observed orders" in printed and "(L1 error of h, warm wall time)" in printed
+    with open(out / "runs.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert tuple(rows[0]) == COLUMNS
+    swept = {(r["scene"], r["scheme"], r["order"], r["n"]) for r in rows}
+    for scene in ("dam-stoker", "simple-wave"):
+        for scheme in ("naive", "hydrostatic"):
+            for order in ("1", "2"):
+                for n in ("50", "100"):
+                    assert (scene, scheme, order, n) in swept
+    for r in rows:
+        for key in ("l1_h", "linf_h", "l1_q", "linf_q", "compile_s", "wall_s", "updates_per_s"):
+            assert float(r[key]) > 0, (key, r)
+        assert float(r["wall_min_s"]) <= float(r["wall_s"]) <= float(r["wall_max_s"])
+        assert int(r["steps"]) > 0 and int(r["repeats"]) == 2
+        if r["scheme"] == "naive":
+            assert float(r["cost_vs_naive"]) == 1.0
+    # first order converges: the error falls with N for every first-order method
+    first = [r for r in rows if r["order"] == "1"]
+    for r in first:
+        if r["n"] == "50":
+            finer = next(f for f in first if (f["scene"], f["method"], f["n"]) == (r["scene"], r["method"], "100"))
+            assert float(finer["l1_h"]) < float(r["l1_h"]), (r["scene"], r["method"])
+    table = (out / "orders.md").read_text()
+    assert table.count("| dam-stoker |") == 4 and "observed order" in table
+    assert (out / "work-precision.png").stat().st_size > 10_000
+
+
+def test_plan_refuses_bad_choices():
+    with pytest.raises(jaxsph.JaxsphError, match="no exact solution"):
+        plan(scenes=("dam-stoker-manning",))
+    with pytest.raises(jaxsph.JaxsphError, match="has no order 2"):
+        plan(methods=(Method("poster", 2, "ssprk3"),))
+    with pytest.raises(jaxsph.JaxsphError, match="at least 10"):
+        plan(sizes=(5,))
+    assert cli.main(["study", "accuracy-cost", "--sizes", "a,b"]) == 2
+    assert cli.main(["study", "stability", "--sizes", "50"]) == 2
