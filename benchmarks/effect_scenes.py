@@ -1,4 +1,4 @@
-"""Accuracy tables for the scenes that need effects or move shorelines (issue: scene effects).
+"""Accuracy tables for the scenes that need effects or move shorelines.
 
 * MacDonald channels with Manning friction (macdonald-sub, -super, -trans): run to steady state
   from the exact solution; L1 error of ``h`` and of ``q`` against the exact steady state, observed
@@ -17,7 +17,8 @@ import math
 import numpy as np
 
 import jaxsph
-from jaxsph.solver import track_depth
+from jaxsph.space import norms
+from jaxsph.stepping import track_depth
 
 jaxsph.enable_x64()  # float64 runs need JAX's 64-bit mode; importing jaxsph leaves it alone
 
@@ -27,7 +28,7 @@ def order(errors):
 
 
 def l1(w, a, b):
-    return float(np.sum(w * np.abs(a - b)) / np.sum(w))
+    return norms.l1(w, a - b)
 
 
 def macdonald_table(counts, scheme="wb"):

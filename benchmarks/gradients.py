@@ -13,8 +13,9 @@ is the process's peak resident memory (compilation and JAX included; an empty JA
 holds about 0.2 GB). ``--cores`` says how each row's process runs (a comma-separated list makes
 a column of the table): ``1`` pins it to one CPU before JAX starts; ``2`` lets it use both cores
 with XLA's default pool of two threads; ``auto`` (the default) lets it use both cores with the
-pool that :func:`jaxsph.threads.threads_for` chooses for a gradient of that size (one thread
-below 5 000 particles). The "threads" column is the pool's size. ``--long`` adds the 10 000-step
+pool that :func:`jaxsph.stepping.threads.threads_for` chooses for a gradient of that size (one thread
+below 5 000 particles). The "threads" column is the pool's size, set as the ``NPROC`` of the row's
+process before JAX starts there. ``--long`` adds the 10 000-step
 gradient at N = 1000 with 2 and 3 levels.
 """
 
@@ -32,12 +33,12 @@ def measure(n: int, steps: int, levels: int, scheme: str, cores: str) -> dict:
     import time
 
     import jaxsph  # starts no JAX backend: the pool can still be sized
-    from jaxsph.threads import available_cores, host_threads, threads_for
+    from jaxsph.stepping.threads import available_cores, threads_for
 
     if cores == "1":  # before JAX starts its thread pools
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     threads = threads_for(n, gradient=True) if cores == "auto" else available_cores()
-    host_threads(threads)
+    os.environ["NPROC"] = str(threads)  # this row's process: XLA reads it when its CPU backend starts
     import jax
     import jax.numpy as jnp
 

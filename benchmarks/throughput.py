@@ -5,18 +5,19 @@
                                     [--dtype float64] [--steps S] [--repeats R]
                                     [--block auto|none|B]
 
-Configuration (issue 2): first order, explicit Euler, CFL step recomputed every step, Wendland C2,
+Configuration: first order, explicit Euler, CFL step recomputed every step, Wendland C2,
 l = 1.3 dx, HLL, scene ``dam-stoker`` (walls), float64 unless ``--dtype float32``. A rollout is
 a ``lax.scan`` of a fixed number of steps, compiled once (compile time reported separately)
 and timed warm as the best of ``--repeats`` runs. particle-updates/s = N * steps / wall seconds.
 ``--block`` is passed to ``setup`` (default "auto": blocks of at most 16 384 particles from 250 000 on,
-:mod:`jaxsph.blocks`; "none" evaluates the whole set at once); the "block" column says what a row
+:mod:`jaxsph.schemes.blocks`; "none" evaluates the whole set at once); the "block" column says what a row
 ran with.
 
 Every row runs in its own process, so that its peak memory can be read and its core count
-set: "1" pins the process to CPU 0 before JAX starts (XLA then makes a one-thread pool),
+set (this program sets the ``NPROC`` of each row's process, which sizes XLA's pool, before
+JAX starts there): "1" pins the process to CPU 0 before JAX starts (XLA then makes a one-thread pool),
 "2" leaves both (XLA's pool of two threads splits large kernels over them and runs independent
-kernels side by side), "auto" leaves both with the pool :func:`jaxsph.threads.threads_for`
+kernels side by side), "auto" leaves both with the pool :func:`jaxsph.stepping.threads.threads_for`
 chooses for the row's N and scheme (one thread below 300 000 particles or where the model is
 evaluated in blocks, except for a scheme with ``threads_from``: ``hydrodynamic`` gets both from
 10 000 on; for an ensemble, N times members).
@@ -50,7 +51,7 @@ CHILD = "--child"
 
 def scheme_value(name: str):
     """A scheme name, or "wb-xla": ``wb`` with its XLA code only (``jaxsph.schemes.WB_XLA``, never
-    the compiled kernel of :mod:`jaxsph.native`), for comparison."""
+    the compiled kernel of :mod:`jaxsph.schemes.wb_kernel`), for comparison."""
     from jaxsph.schemes import WB_XLA
 
     return WB_XLA if name == "wb-xla" else name
@@ -64,8 +65,8 @@ def child(spec: dict) -> dict:
     import resource
     import time
 
-    import jaxsph  # starts no JAX backend, so host_devices and host_threads may still act
-    from jaxsph.threads import available_cores, blocked_forward, scheme_threads_from, threads_for
+    import jaxsph  # starts no JAX backend: the pool and the host devices may still be chosen
+    from jaxsph.stepping.threads import available_cores, blocked_forward, scheme_threads_from, threads_for
 
     scheme = scheme_value(spec["scheme"])
     if not gpu:
@@ -73,7 +74,7 @@ def child(spec: dict) -> dict:
         blocked = blocked_forward(spec["n"], scheme, block=spec.get("block", "auto"))
         spec["threads"] = (threads_for(size, blocked=blocked, threads_from=scheme_threads_from(scheme))
                            if spec["cores"] == "auto" else available_cores())
-        jaxsph.host_threads(spec["threads"])
+        os.environ["NPROC"] = str(spec["threads"])  # this row's process: read when XLA's CPU backend starts
 
     if spec.get("devices", 1) > 1:
         jaxsph.host_devices(spec["devices"])
@@ -233,7 +234,7 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=0, help="steps per run (default: about 2e7 / N, at least 50)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--block", default="auto", type=lambda v: v if v == "auto" else None if v == "none" else int(v),
-                        help="particles per block (jaxsph.blocks): auto (default), none or a number")
+                        help="particles per block (jaxsph.schemes.blocks): auto (default), none or a number")
     parser.add_argument("--skip", nargs="*", default=[], choices=["throughput", "ensembles"])
     parser.add_argument("--gpu", action="store_true",
                         help="run every row on JAX's GPU (cores column 0); refuses to run without one")
@@ -241,7 +242,7 @@ def main(argv=None):
     import jax
 
     import jaxsph
-    from jaxsph.threads import available_cores
+    from jaxsph.stepping.threads import available_cores
 
     if args.gpu and jax.devices()[0].platform != "gpu":
         print(f"no GPU visible to JAX (its default device is {jax.devices()[0].platform}): nothing measured")
