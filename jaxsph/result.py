@@ -98,5 +98,5 @@ class Result:
             scene=self.scene, scheme=self.scheme, integrator=self.integrator, kernel=self.kernel,
             weights=self.weights, order=np.int64(self.order), limiter=str(self.limiter),
             ratio=np.float64(self.ratio), jitter=np.float64(self.jitter),
-            effects=describe(self.scene_spec.effects),
+            effects=describe(self.scene_spec.effects), kernel_path=self.kernel_path,
         )

@@ -51,6 +51,9 @@ def test_run_with_fvpm_weights(tmp_path, capsys):
             else "forward tendency: XLA code (the compiled kernel was not built") in text
     data = np.load(out)
     assert str(data["weights"]) == "fvpm" and abs(float(np.sum(data["w"])) - 10.0) < 1e-12
+    recorded = str(data["kernel_path"])  # the file records it too
+    assert recorded.startswith("compiled kernel" if wb_kernel.available() else "XLA code")
+    assert f"forward tendency: {recorded}\n" in text
 
 
 def test_run_second_order(tmp_path, capsys):
