@@ -59,9 +59,9 @@ inputs are the reference's. Compiling JAX's reverse pass of the XLA code takes a
 at ``K`` rows itself is compiled for every ``K`` (the kernel and the hand pass are checked
 against it, and it against the 8-row reference). Every program is compiled once
 (:func:`program`; hypothesis varies values only, and an explicit example per ``(K, dtype)``
-runs every shape), and JAX's persistent cache (``tests/conftest.py``) keeps the compiled
-programs between runs: on 2 cores the test takes about 6 min with a cold cache and about 1.5 min
-with a warm one, nearly all of it lowering and compiling the 18 programs.
+runs every shape). They are not written to JAX's persistent cache (see
+:func:`no_persistent_cache_write`), so every run compiles them: about 5 to 6 min on 2 cores,
+nearly all of it lowering and compiling the 18 programs.
 
 ``JAXSPH_REQUIRE_NATIVE=1``: a missing kernel fails this test (as in
 ``tests/schemes/test_wb_kernel.py``); otherwise its kernel parts are left out (with a warning)
@@ -70,6 +70,7 @@ and the rest runs.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import warnings
@@ -151,7 +152,25 @@ def program(parts: str, K: int, dtype):
     lowered = jax.jit(fn).lower(shapes, (jax.ShapeDtypeStruct((N,), dtype),) * 3)
     calls = "jaxsph_wb_tendency" in lowered.as_text()
     assert calls == (parts == "all"), (parts, K, dtype)
-    return lowered.compile()
+    with no_persistent_cache_write():
+        return lowered.compile()
+
+
+@contextlib.contextmanager
+def no_persistent_cache_write():
+    """Compile without writing JAX's persistent cache (reads are unchanged): JAX writes an entry
+    only for programs that took at least ``jax_persistent_cache_min_compile_time_secs`` to
+    compile. In one of two cold runs of ``.ci/run`` on 2 cores (2026-12-22) an xdist worker died
+    with a segmentation fault inside that write (``executable.serialize()`` in
+    ``compilation_cache.put_executable_and_time``) for one of this test's programs, the largest
+    the suite compiles; so they are compiled afresh in every run."""
+    option = "jax_persistent_cache_min_compile_time_secs"
+    before = getattr(jax.config, option)
+    jax.config.update(option, float("inf"))
+    try:
+        yield
+    finally:
+        jax.config.update(option, before)
 
 
 def as_reference_rows(h, q, Z, rw, lw):
