@@ -6,37 +6,71 @@ lake-at-rest and conservation checks are statements about float64 round-off), wh
 provides with ``jax_enable_x64`` on: call :func:`enable_x64` (or
 ``jax.config.update("jax_enable_x64", True)``) first, or pass ``dtype="float32"``. A float64
 problem requested while x64 is off is refused, not silently run in float32.
+
+The names are loaded on first use (PEP 562): ``import jaxsph`` reads this file only, so the
+command line's ``jaxsph --help`` does not wait for JAX; ``jaxsph.simulate`` or
+``from jaxsph import simulate`` imports the modules that name needs (and JAX) then. An unknown
+name is an ``AttributeError``, as for any module.
 """
 
-from ._compile import COMPILER_OPTIONS
-from ._errors import JaxsphError
-from .api import Problem, Result, check_params, check_state, run, setup, simulate
-from .effects import EFFECTS, Chezy, DarcyWeisbach, EffectFields, Manning, Rain, Term
-from .model import Model, Params, State, enable_x64, make_model
-from .scenes import SCENES, Scene, get_scene, load_scene_file
-from .schemes import SCHEMES, get_scheme
-from .schemes.fluxes import FLUXES
-from .space.boundaries import Inflow, Outflow, Periodic, Transmissive, Wall
-from .space.kernels import KERNELS, Kernel, get_kernel
-from .space.particles import ParticleSet, from_positions, jittered, lattice
-from .space.weights import WEIGHTS, FiniteVolumeParticles, KernelGradients, Voronoi, get_weights
-from .stepping import status
-from .stepping.driver import integrate
-from .stepping.ensembles import ensemble_rollout, host_devices
-from .stepping.ensembles import stack as stack_members
-from .stepping.integrators import INTEGRATORS, ExplicitRK
-from .stepping.rollout import Rollout, rollout
-from .stepping.status import Status
-from .stepping.step import step
-from .stepping.threads import threads_for
-from .studies.accuracy_cost import accuracy_cost_study
-from .studies.budget import WaterBudget, water_budget
-from .studies.calibration import Calibration, calibrate, ensemble
-from .studies.fits import Bump, EffectCoefficient, InitialDepth, KernelWidth, Topography, lake_at_rest
-from .studies.observations import FinalState, Gauges, Snapshots
-from .studies.stability import stability_study
+from __future__ import annotations
+
+import importlib
+import importlib.util
 
 __version__ = "0.1.0"
+
+#: where each public name lives: ``{module: names}``
+_WHERE = {
+    "._compile": ("COMPILER_OPTIONS",),
+    "._errors": ("JaxsphError",),
+    ".api": ("Problem", "Result", "check_params", "check_state", "run", "setup", "simulate"),
+    ".effects": ("EFFECTS", "Chezy", "DarcyWeisbach", "EffectFields", "Manning", "Rain", "Term"),
+    ".model": ("Model", "Params", "State", "enable_x64", "make_model"),
+    ".scenes": ("SCENES", "Scene", "get_scene", "load_scene_file"),
+    ".schemes": ("SCHEMES", "get_scheme"),
+    ".schemes.fluxes": ("FLUXES",),
+    ".space.boundaries": ("Inflow", "Outflow", "Periodic", "Transmissive", "Wall"),
+    ".space.kernels": ("KERNELS", "Kernel", "get_kernel"),
+    ".space.particles": ("ParticleSet", "from_positions", "jittered", "lattice"),
+    ".space.weights": ("WEIGHTS", "FiniteVolumeParticles", "KernelGradients", "Voronoi", "get_weights"),
+    ".stepping": ("status",),
+    ".stepping.driver": ("integrate",),
+    ".stepping.ensembles": ("ensemble_rollout", "host_devices"),
+    ".stepping.integrators": ("INTEGRATORS", "ExplicitRK"),
+    ".stepping.rollout": ("Rollout", "rollout"),
+    ".stepping.status": ("Status",),
+    ".stepping.step": ("step",),
+    ".stepping.threads": ("threads_for",),
+    ".studies.accuracy_cost": ("accuracy_cost_study",),
+    ".studies.budget": ("WaterBudget", "water_budget"),
+    ".studies.calibration": ("Calibration", "calibrate", "ensemble"),
+    ".studies.fits": ("Bump", "EffectCoefficient", "InitialDepth", "KernelWidth", "Topography", "lake_at_rest"),
+    ".studies.observations": ("FinalState", "Gauges", "Snapshots"),
+    ".studies.stability": ("stability_study",),
+    "._cache": ("use_compilation_cache",),
+}
+#: ``{public name: (module, name there)}``
+_ORIGIN = {name: (module, name) for module, names in _WHERE.items() for name in names}
+_ORIGIN["stack_members"] = (".stepping.ensembles", "stack")
+
+
+def __getattr__(name: str):
+    """A public name (imported from its module on first use, then kept here), or a submodule
+    (``jaxsph.scenes``)."""
+    if name in _ORIGIN:
+        module, inner = _ORIGIN[name]
+        value = getattr(importlib.import_module(module, __name__), inner)
+        globals()[name] = value
+        return value
+    if name.isidentifier() and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "COMPILER_OPTIONS", "EFFECTS", "FLUXES", "INTEGRATORS", "KERNELS", "SCENES", "SCHEMES", "WEIGHTS",
@@ -49,5 +83,5 @@ __all__ = [
     "check_params", "check_state", "enable_x64", "from_positions", "get_kernel", "get_scene", "get_scheme",
     "get_weights",
     "integrate", "jittered", "lattice", "load_scene_file", "make_model", "rollout", "run",
-    "setup", "simulate", "stability_study", "status", "step", "water_budget",
+    "setup", "simulate", "stability_study", "status", "step", "use_compilation_cache", "water_budget",
 ]

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 
 import jax.numpy as jnp
 import numpy as np
 
+from ._defaults import DEFAULT_CFL, DEFAULT_PARTICLES, DEFAULT_RATIO
 from ._errors import JaxsphError
 from .effects import initial_parameters
 from .model import Params, State, check_order, get_dtype, make_model
@@ -32,9 +34,6 @@ from .stepping import DEFAULT_MAX_STEPS, check_cfl, integrate, warm_up
 from .stepping.integrators import DEFAULT_INTEGRATOR, get_integrator
 from .stepping.status import Status
 
-DEFAULT_RATIO = 1.3
-DEFAULT_CFL = 0.9
-DEFAULT_PARTICLES = 200
 MAX_FRAMES = 100_000  # saved frames per run (save_every): far more than any plot or gauge needs
 
 
@@ -239,6 +238,8 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
     check_steady_tol(steady_tol)
     check_save_every(save_every, t_final, problem.model.n)
     check_state(problem.state0, problem.model.n, problem.model.dtype)
+    if progress:  # a long wait with nothing on screen looks like a hang
+        print(f"{scene.name}: compiling the step program ...", file=sys.stderr, flush=True)
     compile_start = time.perf_counter()
     warm_up(problem.model, problem.state0, problem.params, integrator=integrator, dt=dt)
     compile_time = time.perf_counter() - compile_start

@@ -12,25 +12,15 @@ import re
 import sys
 from pathlib import Path
 
-from .api import DEFAULT_CFL, DEFAULT_PARTICLES, DEFAULT_RATIO, simulate
-from ._compat import backends_started
+from . import __version__
+from ._cache import stored_text, use_compilation_cache
+from ._defaults import (DEFAULT_CFL, DEFAULT_FLUX, DEFAULT_KERNEL, DEFAULT_LIMITER, DEFAULT_PARTICLES,
+                        DEFAULT_RATIO, DEFAULT_SCHEME)
 from ._errors import JaxsphError
-from .effects import EFFECTS, describe
-from .model import enable_x64
-from .scenes import SCENES, get_scene
-from .schemes import DEFAULT_SCHEME, SCHEMES, VARIANTS, wb_kernel
-from .schemes.fluxes import DEFAULT_FLUX, FLUXES
-from .space.kernels import DEFAULT_KERNEL, KERNELS
-from .space.reconstruction import DEFAULT_LIMITER, LIMITERS
-from .space.weights import WEIGHTS
-from .stepping.integrators import DEFAULT_INTEGRATOR, INTEGRATORS
-from .stepping.threads import blocked_forward, check_threads, scheme_threads_from, threads_for
-from .studies import plotting
-from .studies.accuracy_cost import (DEFAULT_SCENES, DEFAULT_SCHEMES, DEFAULT_SIZES, QUICK_SCHEMES,
-                                    accuracy_cost_study, default_methods, orders_markdown, pairs_table,
-                                    write_accuracy_cost)
-from .studies.demo import demo
-from .studies.stability import CRITERIA, markdown_table, stability_study, summary, write_stability
+
+# Only these jax-free modules load with the parser: ``jaxsph --help`` and ``--version`` answer
+# without importing JAX (which takes 1.3-2.8 s here). The modules a command needs, and JAX with
+# them, are imported inside the function that runs the command.
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,6 +31,16 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _listing() -> str:
+    """The text of ``jaxsph list``, from the registries themselves (this imports JAX, and starts
+    no backend)."""
+    from .effects import EFFECTS, describe
+    from .scenes import SCENES
+    from .schemes import SCHEMES, VARIANTS, wb_kernel
+    from .schemes.fluxes import FLUXES
+    from .space.kernels import KERNELS
+    from .space.reconstruction import LIMITERS
+    from .space.weights import WEIGHTS
+    from .stepping.integrators import DEFAULT_INTEGRATOR, INTEGRATORS
 
     lines = [f"scenes:  {'':20s} {'kind':9s} {'effects':32s} description"]
     lines += [f"  {name:20s} {s.kind:9s} {describe(s.effects):32s} {s.description}"
@@ -68,8 +68,43 @@ def _listing() -> str:
     return "\n".join(lines)
 
 
+def _stored_listing() -> str:
+    """``jaxsph list``'s text, kept in the cache folder (:func:`jaxsph._cache.stored_text`): the
+    first ``list`` after an install or an edit of the package builds it from the registries
+    (:func:`_listing`, which imports JAX); later ones read it back without importing JAX."""
+    return stored_text("list", _listing)
+
+
+def _settings(use_cache: bool = True) -> None:
+    """The program's own global JAX settings: x64 (float64 runs need it) and, with
+    ``use_cache``, JAX's persistent compilation cache in the per-user folder
+    (:func:`jaxsph.use_compilation_cache`), unless the program that called ``main`` chose a
+    cache folder itself. The folder is also put in the environment, so that processes this
+    command starts (the stability study's workers) use it too."""
+    from .model import enable_x64
+
+    enable_x64()
+    if not use_cache:
+        return
+    import jax
+
+    if jax.config.jax_compilation_cache_dir is not None:
+        return
+    folder = use_compilation_cache()
+    if folder is not None:
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = str(folder)
+        os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+
+
 THREADS_HELP = ("threads of XLA's CPU pool: a number, or auto (default: one thread for small problems, "
                 "where hand-offs between threads cost more than they save; see jaxsph.stepping.threads)")
+
+
+def backends_started() -> bool:
+    """:func:`jaxsph._compat.backends_started`, imported when asked (it imports JAX)."""
+    from ._compat import backends_started as started
+
+    return started()
 
 
 def _choose_threads(option: str, n_particles: int, blocked: bool = False, scheme=None, order=1,
@@ -80,6 +115,8 @@ def _choose_threads(option: str, n_particles: int, blocked: bool = False, scheme
     ``scheme``: its ``threads_from`` at this ``order`` with this ``flux``). Where a backend already
     runs (``main`` called from a program that uses JAX) the pool is fixed: ``auto`` leaves it, and
     an explicit count that differs from it is refused."""
+    from .stepping.threads import check_threads, scheme_threads_from, threads_for
+
     if option == "auto":
         if backends_started():
             return
@@ -98,6 +135,7 @@ def _choose_threads(option: str, n_particles: int, blocked: bool = False, scheme
 def _parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="jaxsph", description="Well-balanced SPH-FV shallow-water solver (JAX).")
+    p.add_argument("--version", action="version", version=f"jaxsph {__version__}")
     sub = p.add_subparsers(dest="command", metavar="{list,run,demo,study}", parser_class=_Parser)
     sub.add_parser("list", help="list scenes, schemes, kernels, integrators")
 
@@ -105,7 +143,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scene", help="a scene name (jaxsph list) or path/to/file.py:NAME")
     run.add_argument("--particles", type=int, default=DEFAULT_PARTICLES, help="interior particles N")
     run.add_argument("--scheme", default=DEFAULT_SCHEME)
-    run.add_argument("--integrator", default=DEFAULT_INTEGRATOR)
+    run.add_argument("--integrator", default=None, help="time integrator (default: see jaxsph list)")
     run.add_argument("--weights", default=None,
                      help="pair weights: sph, fv or fvpm (default: the scheme's on a lattice, "
                           "fvpm in place of sph on jittered particles)")
@@ -131,7 +169,8 @@ def _parser() -> argparse.ArgumentParser:
                           "there is none; an existing folder gets SCENE-SCHEME.png inside it)")
     run.add_argument("--order", default="1", help="spatial order: 1, or 2 (limited MUSCL reconstruction; "
                      "wb, hydrostatic, fv, naive)")
-    run.add_argument("--limiter", default="minmod", help="limiter of order 2: minmod (default) or vanalbada")
+    run.add_argument("--limiter", default=DEFAULT_LIMITER,
+                     help=f"limiter of order 2: minmod or vanalbada (default {DEFAULT_LIMITER})")
     run.add_argument("--dtype", default="float64")
     run.add_argument("--block", default="auto",
                      help="particles per block of the first-order pair sums: auto (default: blocks of "
@@ -144,6 +183,9 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--particles", type=int, default=200)
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.add_argument("--threads", default="auto", help=THREADS_HELP)
+    demo.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                      help="processes (default: 2, or 1 on one core): the accuracy-cost part runs "
+                           "beside the others")
 
     study = sub.add_parser("study", help="run a study (stability: adversarial cases, every scheme "
                                          "x integrator; accuracy-cost: errors against wall time)")
@@ -223,6 +265,9 @@ def _output_file(option: str, path: str | None, stem: str, suffix: str) -> Path 
 
 
 def _run(args) -> None:
+    from .api import simulate
+    from .effects import describe
+    from .scenes import get_scene
 
     scene = get_scene(args.scene)
     stem = re.sub(r"[^\w.-]", "_", f"{scene.name}-{args.scheme}")
@@ -252,6 +297,7 @@ def _run(args) -> None:
         r.save_npz(out)
         print(f"wrote {out}")
     if plot is not None:
+        from .studies import plotting
 
         plotting.plot_profile(r, str(plot))
         print(f"wrote {plot}")
@@ -276,6 +322,9 @@ def _items(text, kind=str, option=""):
 
 def _accuracy_cost(args) -> int:
     """``jaxsph study accuracy-cost``: the sweep, its tables and (with --out) its files."""
+    from .studies.accuracy_cost import (DEFAULT_SCENES, DEFAULT_SCHEMES, DEFAULT_SIZES, QUICK_SCHEMES,
+                                        accuracy_cost_study, default_methods, orders_markdown,
+                                        pairs_table, write_accuracy_cost)
 
     schemes = _items(args.schemes, option="schemes") or (QUICK_SCHEMES if args.quick else DEFAULT_SCHEMES)
     methods = default_methods(schemes, orders=_items(args.orders, int, "orders") or (1, 2),
@@ -315,6 +364,8 @@ def _study(args) -> int:
             raise JaxsphError(f"--out: cannot create or write the folder {str(out.resolve())!r}")
     if args.study == "accuracy-cost":
         return _accuracy_cost(args)
+    from .studies.stability import CRITERIA, markdown_table, stability_study, summary, write_stability
+
     given = [name for name in ACCURACY_ONLY if getattr(args, name) is not None]
     if given:
         raise JaxsphError(f"--{given[0]} applies to the accuracy-cost study only")
@@ -330,25 +381,43 @@ def _study(args) -> int:
 
 
 def main(argv=None) -> int:
-    enable_x64()  # the program's own global setting: float64 runs need JAX's x64 mode
+    """The command line (``argv``: its arguments, default ``sys.argv[1:]``); returns the exit
+    status. ``--help``, ``--version`` and a ``list`` read back from the cache folder import no
+    JAX; the other commands switch on JAX's x64 mode and its persistent compilation cache
+    (:func:`_settings`) for this process."""
     try:
-        args = _parser().parse_args(argv)
+        try:
+            args = _parser().parse_args(argv)
+        except SystemExit as done:  # --help, --version: printed, nothing else to do
+            return done.code or 0
         if args.command is None:
             raise JaxsphError("missing command: use one of list, run, demo, study (jaxsph -h for help)")
         if args.command == "list":
-            print(_listing())
+            print(_stored_listing())
+            if "jax" in sys.modules:  # JAX is loaded (by this listing, or by the calling program)
+                _settings(use_cache=False)
         elif args.command == "run":
+            _settings()
+            from .stepping.integrators import DEFAULT_INTEGRATOR
+            from .stepping.threads import blocked_forward
+
+            if args.integrator is None:
+                args.integrator = DEFAULT_INTEGRATOR
             blocked = blocked_forward(args.particles, args.scheme, args.order, args.limiter, _block(args.block),
                                       args.flux)
             _choose_threads(args.threads, args.particles, blocked, args.scheme, args.order, args.flux)
             _run(args)
         elif args.command == "study":
+            _settings()
             return _study(args)
         else:
             if args.particles < 20:
                 raise JaxsphError(f"demo needs at least 20 particles, got {args.particles}")
+            _settings()
+            from .studies.demo import demo
+
             _choose_threads(args.threads, args.particles)
-            demo(args.out, args.particles, progress=not args.quiet)
+            demo(args.out, args.particles, progress=not args.quiet, workers=args.workers)
         sys.stdout.flush()  # inside the try: a reader that left (| head) raises here, not at exit
     except JaxsphError as err:
         print(f"jaxsph: error: {err}", file=sys.stderr)

@@ -24,6 +24,9 @@ _CACHE = os.environ.get("JAXSPH_TEST_COMPILATION_CACHE",
 if _CACHE != "off":
     jax.config.update("jax_compilation_cache_dir", _CACHE)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+# the command line runs that tests start as subprocesses use the same folder (or none), not the
+# user's own cache (jaxsph._cache); a test that checks the cache's choice sets its own value
+os.environ.setdefault("JAXSPH_CACHE_DIR", _CACHE)
 
 EPS = float(np.finfo(np.float64).eps)
 

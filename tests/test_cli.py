@@ -1,18 +1,42 @@
-"""The command line: run a scene into an .npz, list, and one-line errors with no traceback."""
+"""The command line: run a scene into an .npz, list, and one-line errors with no traceback;
+``--help``, ``--version`` and ``list`` without JAX's backend; the per-user compilation cache."""
 
+import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import jaxsph
+from jaxsph._cache import cache_dir, use_compilation_cache
 from jaxsph.cli import main
 from jaxsph.schemes import wb_kernel
 
+#: variables that choose a compilation cache folder, left out of the subprocesses' environment
+CACHE_VARIABLES = ("JAXSPH_CACHE_DIR", "XDG_CACHE_HOME", "JAX_COMPILATION_CACHE_DIR",
+                   "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")
 
-def run_cli(*args):
+
+@pytest.fixture(autouse=True)
+def no_user_cache(monkeypatch):
+    """``main`` called in this process writes no cache folder of the user's (where the test
+    session has chosen no cache folder of its own, ``main`` would open the per-user one)."""
+    monkeypatch.setenv("JAXSPH_CACHE_DIR", "off")
+
+
+def cli_env(**variables):
+    env = {k: v for k, v in os.environ.items() if k not in CACHE_VARIABLES}
+    env.setdefault("JAXSPH_CACHE_DIR", "off")
+    env.update(variables)
+    return {k: v for k, v in env.items() if v is not None}
+
+
+def run_cli(*args, **variables):
     return subprocess.run([sys.executable, "-m", "jaxsph", *args], capture_output=True, text=True,
-                          timeout=300)
+                          timeout=300, env=cli_env(**variables))
 
 
 def test_run_writes_npz(tmp_path):
@@ -104,3 +128,104 @@ def test_error_from_console_has_no_traceback():
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip() == "jaxsph: error: CFL number must lie in (0, 1], got 1.5"
+
+
+#: ``main(argv)`` in a fresh interpreter: its status and output, whether JAX was imported and
+#: whether its backend started, and JAX's compilation-cache events
+PROBE = r'''
+import collections, contextlib, io, json, os, sys
+events = collections.Counter()
+if os.environ.get("PROBE_EVENTS"):
+    import jax.monitoring
+    jax.monitoring.register_event_listener(lambda name, **kw: events.update([name]))
+    jax.monitoring.register_event_duration_secs_listener(lambda name, secs, **kw: events.update([name]))
+from jaxsph.cli import main
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    status = main(sys.argv[1:])
+report = {"status": status, "stdout": out.getvalue(), "jax_imported": "jax" in sys.modules,
+          "events": {k: v for k, v in events.items() if "compil" in k}}
+if report["jax_imported"]:
+    from jaxsph._compat import backends_started
+    report["backend_started"] = backends_started()
+print("report", json.dumps(report))
+'''
+
+
+def probe(*args, **variables):
+    done = subprocess.run([sys.executable, "-c", PROBE, *args], capture_output=True, text=True,
+                          timeout=300, env=cli_env(**variables))
+    assert done.returncode == 0, done.stderr
+    line = next(x for x in done.stdout.splitlines() if x.startswith("report "))
+    return json.loads(line[len("report "):]), done.stderr
+
+
+@pytest.mark.parametrize("args", [["--help"], ["--version"], ["run", "--help"]])
+def test_help_and_version_import_no_jax(args):
+    report, _ = probe(*args)
+    assert report["status"] == 0 and report["jax_imported"] is False
+    assert "usage: jaxsph" in report["stdout"] or report["stdout"] == f"jaxsph {jaxsph.__version__}\n"
+
+
+def test_version():
+    proc = run_cli("--version")
+    assert proc.returncode == 0 and proc.stdout == f"jaxsph {jaxsph.__version__}\n" == "jaxsph 0.1.0\n"
+
+
+def test_list_starts_no_backend_and_is_kept(tmp_path):
+    """The first ``list`` builds its text from the registries (JAX imported, no backend
+    started); the next reads it back from the cache folder without importing JAX; ``off``
+    builds it each time."""
+    first, _ = probe("list", JAXSPH_CACHE_DIR=str(tmp_path))
+    second, _ = probe("list", JAXSPH_CACHE_DIR=str(tmp_path))
+    unkept, _ = probe("list")
+    assert first["status"] == second["status"] == unkept["status"] == 0
+    assert first["jax_imported"] is True and first["backend_started"] is False
+    assert second["jax_imported"] is False
+    assert unkept["jax_imported"] is True and unkept["backend_started"] is False
+    assert first["stdout"] == second["stdout"] == unkept["stdout"] and "dam-stoker" in first["stdout"]
+    assert len(list(tmp_path.glob("list-*.txt"))) == 1
+
+
+def test_cache_folder_from_the_environment(tmp_path):
+    home = Path.home()
+    assert cache_dir({}) == home / ".cache" / "jaxsph"
+    assert cache_dir({"XDG_CACHE_HOME": str(tmp_path)}) == tmp_path / "jaxsph"
+    assert cache_dir({"XDG_CACHE_HOME": "relative/path"}) == home / ".cache" / "jaxsph"  # XDG: ignored
+    assert cache_dir({"XDG_CACHE_HOME": str(tmp_path), "JAXSPH_CACHE_DIR": str(tmp_path / "mine")}) == tmp_path / "mine"
+    assert cache_dir({"XDG_CACHE_HOME": str(tmp_path), "JAXSPH_CACHE_DIR": "off"}) is None
+    assert cache_dir({"JAXSPH_CACHE_DIR": "OFF"}) is None
+
+
+def test_a_repeated_run_loads_its_programs_from_the_cache(tmp_path):
+    """``$XDG_CACHE_HOME/jaxsph``: the first run compiles and writes the folder (and says that it
+    compiles), the second loads every program from it (the wb kernel's custom call included:
+    the run takes the compiled kernel), and ``JAXSPH_CACHE_DIR=off`` compiles again."""
+    run = ["run", "dam-stoker", "--particles", "40"]
+    first, err = probe(*run, XDG_CACHE_HOME=str(tmp_path), JAXSPH_CACHE_DIR=None, PROBE_EVENTS="1")
+    assert first["status"] == 0 and "compiling the step program" in err
+    entries = sorted(p.name for p in (tmp_path / "jaxsph").glob("*-cache"))
+    assert any(name.startswith("jit__advance") for name in entries), entries
+    assert first["events"].get("/jax/compilation_cache/cache_hits", 0) == 0
+    second, err = probe(*run, "--quiet", XDG_CACHE_HOME=str(tmp_path), JAXSPH_CACHE_DIR=None, PROBE_EVENTS="1")
+    assert second["status"] == 0 and "compiling" not in err
+    hits = second["events"].get("/jax/compilation_cache/cache_hits", 0)
+    assert hits >= 1 and hits == second["events"].get("/jax/compilation_cache/compile_requests_use_cache")
+    assert "cache_misses" not in json.dumps(second["events"])
+    assert second["stdout"].split("steps,")[0] == first["stdout"].split("steps,")[0]
+    if wb_kernel.available():
+        assert "forward tendency: compiled kernel" in second["stdout"]
+    off, _ = probe(*run, "--quiet", XDG_CACHE_HOME=str(tmp_path / "elsewhere"), PROBE_EVENTS="1")
+    assert off["status"] == 0 and not (tmp_path / "elsewhere").exists()
+    assert off["events"].get("/jax/compilation_cache/cache_hits", 0) == 0
+
+
+def test_an_unwritable_cache_folder_warns_and_runs(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    proc = run_cli("run", "dam-stoker", "--particles", "40", "--quiet", JAXSPH_CACHE_DIR=str(blocker / "cache"))
+    assert proc.returncode == 0, proc.stderr
+    warnings = [line for line in proc.stderr.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and warnings[0].startswith("jaxsph: warning: compilation cache off")
+    assert "dam-stoker: scheme wb" in proc.stdout
+    assert use_compilation_cache(blocker / "cache") is None  # the same, called from a program

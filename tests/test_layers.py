@@ -3,8 +3,10 @@
 The folders are the layers, from the space discretisation up to the interface. A module may import
 from its own layer and the layers below it, never from a layer above; the module-level imports
 between jaxsph's modules form no cycle; no function imports one of jaxsph's own modules (only
-optional heavy dependencies, such as matplotlib or optax, may be imported late); and no module
-grows past :data:`MAX_LINES` lines. These tests fail on the first import that breaks the order, so
+optional heavy dependencies, such as matplotlib or optax, may be imported late), except in the
+modules of :data:`LATE_IMPORTS` (the command line and the package's lazy names, so that
+``jaxsph --help``, ``--version`` and ``list`` answer without importing JAX; their late imports
+still run down the layers); and no module grows past :data:`MAX_LINES` lines. These tests fail on the first import that breaks the order, so
 the diagram in ``LAYERS`` stays true.
 """
 
@@ -19,7 +21,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "jaxsph"
 
 #: bottom to top: each entry is a layer, a tuple of module-name prefixes (``jaxsph.`` left out)
 LAYERS = (
-    ("_errors", "_compat", "_compile", "_minmax", "_stored", "_progress", "_static"),  # foundations
+    ("_errors", "_compat", "_compile", "_minmax", "_stored", "_progress", "_static", "_defaults",
+     "_cache"),  # foundations
     ("space",),  # particles, kernels, boundaries, neighbours, pair weights, reconstruction
     ("schemes",),  # the pair toolkit, fluxes, one module per scheme, wb's kernel and adjoint, blocks
     ("effects",),  # friction, rain
@@ -30,6 +33,9 @@ LAYERS = (
     ("studies",),  # calibration, budget, stability, accuracy-cost, demo, plotting, tables
     ("cli", "__main__", "__init__"),  # the command line and the package's public names
 )
+#: the modules whose functions may import jaxsph's own modules: the top layer, which loads the
+#: heavy modules (and JAX) only once a command or a name needs them
+LATE_IMPORTS = ("jaxsph.cli", "jaxsph")
 #: the longest a module may be (lines)
 MAX_LINES = 450
 
@@ -105,13 +111,13 @@ def test_every_module_is_in_a_layer():
 def test_imports_run_down_the_layers():
     wrong = [f"{MODULES[name].relative_to(PACKAGE.parent)}:{line}: {name} (layer {layer(name)}) imports "
              f"{target} (layer {layer(target)})"
-             for name, (top, _) in GRAPH.items() for target, line in top if layer(target) > layer(name)]
+             for name, (top, late) in GRAPH.items() for target, line in top + late if layer(target) > layer(name)]
     assert not wrong, "imports against the order of layers:\n" + "\n".join(wrong)
 
 
 def test_no_function_imports_one_of_jaxsphs_own_modules():
     late = [f"{MODULES[name].relative_to(PACKAGE.parent)}:{line}: imports {target} inside a function"
-            for name, (_, inside) in GRAPH.items() for target, line in inside]
+            for name, (_, inside) in GRAPH.items() if name not in LATE_IMPORTS for target, line in inside]
     assert not late, "\n".join(late)
 
 
@@ -155,3 +161,4 @@ def test_the_checks_can_fail():
     assert targets == ["jaxsph.api", "jaxsph.stepping.step"]
     assert layer("jaxsph.api") > layer("jaxsph.stepping.driver")
     assert len(GRAPH) > 40 and sum(len(top) for top, _ in GRAPH.values()) > 100
+    assert set(LATE_IMPORTS) <= set(MODULES) and GRAPH["jaxsph.cli"][1]  # the exception is in use

@@ -17,6 +17,7 @@ one entry in :data:`SCHEMES`.
 
 from __future__ import annotations
 
+from .._defaults import DEFAULT_SCHEME
 from .._errors import JaxsphError
 from ._pairs import DRY_DEPTH, FILM_DEPTH, Fields, Tendency, fields
 from ._scheme import Scheme
@@ -30,7 +31,6 @@ from .wb import WB, WB_AUTODIFF, WB_XLA
 SCHEMES = {s.name: s for s in (WB, POSTER, NAIVE, HYDROSTATIC, HYDRODYNAMIC, FV)}
 #: other implementations of a scheme in SCHEMES, by name: the same values (to round-off)
 VARIANTS = {s.name: s for s in (WB_XLA, WB_AUTODIFF)}
-DEFAULT_SCHEME = "wb"
 
 
 def get_scheme(name: str | Scheme) -> Scheme:

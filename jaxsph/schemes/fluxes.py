@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .._defaults import DEFAULT_FLUX
 from .._errors import JaxsphError
 from .._minmax import maximum, minimum
 
@@ -71,7 +72,6 @@ def rusanov(phi_l, phi_r, f_l, f_r, s_l, s_r):
 
 
 FLUXES = {"hll": hll, "rusanov": rusanov}
-DEFAULT_FLUX = "hll"
 
 
 def get_flux(name: str):

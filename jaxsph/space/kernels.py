@@ -16,6 +16,7 @@ from typing import Callable
 
 import jax.numpy as jnp
 
+from .._defaults import DEFAULT_KERNEL
 from .._errors import JaxsphError
 
 
@@ -98,7 +99,6 @@ KERNELS = {
     "wendland-c4": Kernel("wendland-c4", 2.0, _wendland_c4_value, _wendland_c4_derivative),
     "cubic-spline": Kernel("cubic-spline", 2.0, _cubic_spline_value, _cubic_spline_derivative, knots=(1.0,)),
 }
-DEFAULT_KERNEL = "wendland-c2"
 
 
 def get_kernel(name: str | Kernel) -> Kernel:

@@ -38,6 +38,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from .._defaults import DEFAULT_LIMITER
 from .._errors import JaxsphError
 from .neighbours import take
 
@@ -72,7 +73,6 @@ class VanAlbada:
 
 
 LIMITERS = {"minmod": Minmod(), "vanalbada": VanAlbada()}
-DEFAULT_LIMITER = "minmod"
 
 
 def get_limiter(limiter):

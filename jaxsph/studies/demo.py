@@ -4,12 +4,16 @@ solutions, what accuracy costs in time, and the demo that reproduces the poster'
 
 from __future__ import annotations
 
+import concurrent.futures
+import multiprocessing
 import os
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
+from .._errors import JaxsphError
 from ..api import Result, simulate
 from ..schemes import SCHEMES
 from . import plotting, tables
@@ -91,7 +95,7 @@ LAKE_COLUMNS = [("scene", "scene", "{}"), ("particles", "particles", "{}"),
                 ("max_q", "max|q|", "{:.2e}"), ("dry_kept", "dry kept", "{}"),
                 ("steps", "steps", "{}"), ("wall_time", "wall [s]", "{:.2f}")]
 
-def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> dict:
+def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print, workers: int = 1) -> dict:
     """Reproduce the poster's experiments and write figures, an animation and tables to ``out``.
 
     1. the four steady bump cases (sub-, super-, transcritical, shock) from their initial state,
@@ -106,12 +110,63 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
        dam-stoker at N = n/4, n/2, n with naive, wb and fv at first and second order (two
        timed repeats), written to ``out/accuracy-cost/``;
     4. an animation of the shock case spinning up from rest.
+
+    ``workers = 2`` runs 1, 2 and 4 in a second process (spawned, with this process's x64 mode
+    and compilation cache folder) while this one runs 3: compiling, single-threaded, is most of
+    the demo's time. The timed runs of 3 then share the machine with the other process's work
+    (each process runs its small problems on one thread). Returns the rows of the three tables
+    (without the results themselves) and the folder.
     """
+    workers = int(workers)
+    if workers < 1:
+        raise JaxsphError(f"workers must be at least 1, got {workers}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     echo(f"jaxsph demo: N = {n} particles, writing to {out}/")
+    if workers > 1:
+        context = multiprocessing.get_context("spawn")  # no fork of a process that runs XLA
+        settings = (bool(jax.config.jax_enable_x64), jax.config.jax_compilation_cache_dir,
+                    jax.config.jax_persistent_cache_min_compile_time_secs)
+        with concurrent.futures.ProcessPoolExecutor(1, mp_context=context, initializer=_worker_settings,
+                                                    initargs=settings) as pool:
+            poster = pool.submit(poster_experiments, out, n, False)  # one progress bar: this process's
+            cost, cost_files = cost_experiment(out, n, progress)
+            steady, lakes = poster.result()
+    else:
+        steady, lakes = poster_experiments(out, n, progress)
+        cost, cost_files = cost_experiment(out, n, progress)
 
+    echo("\nSteady flows over the bump (from the lake at rest to steady state):")
+    echo(tables.plain_table(steady, STEADY_COLUMNS))
+    echo("\nLakes at rest, t = 20 s (max|H-H0| over wet particles; 0 means exactly 0):")
+    echo(tables.plain_table(lakes, LAKE_COLUMNS))
+    echo("\nWhat accuracy costs in time (jaxsph study accuracy-cost; warm wall time, mean of 2):")
+    echo(orders_markdown(cost))
+    echo(pairs_table(cost))
+    echo("files: " + ", ".join(str(p.relative_to(out)) for p in cost_files))
+    files = sorted(p.name for p in out.iterdir())
+    echo(f"\nwrote {len(files)} files to {out}/: {', '.join(files)}")
+    echo(f"demo finished in {time.perf_counter() - start:.1f} s")
+    return {"steady": steady, "lakes": lakes, "cost": cost, "out": os.fspath(out)}
+
+
+def _worker_settings(x64: bool, cache_dir, min_compile_time) -> None:
+    """A spawned worker's JAX settings: the parent's x64 mode and compilation cache folder."""
+    jax.config.update("jax_enable_x64", x64)
+    if cache_dir:
+        jax.config.update("jax_compilation_cache_dir", cache_dir)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", min_compile_time)
+
+
+def _without_results(rows) -> list[dict]:
+    return [{k: v for k, v in row.items() if k != "result"} for row in rows]
+
+
+def poster_experiments(out, n: int, progress: bool) -> tuple[list, list]:
+    """Parts 1, 2 and 4 of :func:`demo`: the steady and lake tables (rows without results), their
+    figures and CSV files, and the animation, written to ``out``."""
+    out = Path(out)
     steady = accuracy_study(STEADY_SCENES, ("wb", "poster", "hydrodynamic", "fv"), (n,), progress=progress)
     # the loss of consistency on disordered particles (S_i != 0), shown, not hidden
     steady += accuracy_study(("bump-subcritical",), ("wb",), (n,), jitter=0.4, progress=progress,
@@ -134,28 +189,19 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print) -> 
                                   out / f"{row['scene']}-jittered-{row['scheme']}-{row['weights']}.png")
     plotting.plot_lake_errors(lakes, out / "lake-at-rest-errors.png")
 
-    sizes = sorted({max(20, n // 4), max(20, n // 2), n})
-    methods = [Method(scheme, 1, "euler") for scheme in ("naive", "wb", "fv")]
-    methods += [Method(scheme, 2, "ssprk3") for scheme in ("naive", "wb", "fv")]
-    cost = accuracy_cost_study(("bump-subcritical", "dam-stoker"), methods, sizes, repeats=2,
-                               progress=progress)
-    cost_files = write_accuracy_cost(cost, out / "accuracy-cost")
-
     movie = simulate("bump-shock", n, save_every=10.0, progress=progress)
     plotting.animate(movie, out / "bump-shock-spinup.gif")
 
     tables.write_csv(out / "steady.csv", [k for k, _, _ in STEADY_COLUMNS], steady)
     tables.write_csv(out / "lake-at-rest.csv", [k for k, _, _ in LAKE_COLUMNS], lakes)
+    return _without_results(steady), _without_results(lakes)
 
-    echo("\nSteady flows over the bump (from the lake at rest to steady state):")
-    echo(tables.plain_table(steady, STEADY_COLUMNS))
-    echo("\nLakes at rest, t = 20 s (max|H-H0| over wet particles; 0 means exactly 0):")
-    echo(tables.plain_table(lakes, LAKE_COLUMNS))
-    echo("\nWhat accuracy costs in time (jaxsph study accuracy-cost; warm wall time, mean of 2):")
-    echo(orders_markdown(cost))
-    echo(pairs_table(cost))
-    echo("files: " + ", ".join(str(p.relative_to(out)) for p in cost_files))
-    files = sorted(p.name for p in out.iterdir())
-    echo(f"\nwrote {len(files)} files to {out}/: {', '.join(files)}")
-    echo(f"demo finished in {time.perf_counter() - start:.1f} s")
-    return {"steady": steady, "lakes": lakes, "cost": cost, "out": os.fspath(out)}
+
+def cost_experiment(out, n: int, progress: bool) -> tuple[list, list]:
+    """Part 3 of :func:`demo`: the accuracy-cost rows and the files written to ``out/accuracy-cost``."""
+    sizes = sorted({max(20, n // 4), max(20, n // 2), n})
+    methods = [Method(scheme, 1, "euler") for scheme in ("naive", "wb", "fv")]
+    methods += [Method(scheme, 2, "ssprk3") for scheme in ("naive", "wb", "fv")]
+    cost = accuracy_cost_study(("bump-subcritical", "dam-stoker"), methods, sizes, repeats=2,
+                               progress=progress)
+    return cost, write_accuracy_cost(cost, Path(out) / "accuracy-cost")
