@@ -105,3 +105,36 @@ def test_eager_rollouts_and_tendencies_compile_once():
     assert programs == {"_rollout_program", "_compiled_tendency"}
     assert not programs & functions(seen), f"a weakly typed input compiled the program again: {seen}"
     np.testing.assert_array_equal(weak_run.state.h, fixed.state.h)
+
+
+@pytest.mark.parametrize("scheme, integrator, n", [("wb", "euler", 60), ("fv", "ssprk3", 48),
+                                                   ("hydrodynamic", "ssprk2", 36)])
+def test_a_sweep_of_final_times_and_cfl_numbers_compiles_one_program(scheme, integrator, n):
+    """5 final times x 3 CFL numbers through ``simulate``: one forward program (the stepping
+    loop ``_advance``) per (scheme, integrator, N), and no program compiled twice; the final
+    time and the CFL number are arguments of that program, not constants in it. (JAX's
+    in-memory caches are cleared first, so that a program an earlier test compiled counts too; a
+    hit of the persistent cache is an event as well.)"""
+    jax.clear_caches()
+    with compile_events() as seen:
+        results = {(t, cfl): jaxsph.simulate("dam-stoker", n, scheme=scheme, integrator=integrator,
+                                             t_final=t, cfl=cfl)
+                   for t in (1.0, 1.5, 2.0, 2.5, 3.0) for cfl in (0.3, 0.6, 0.9)}
+    compiled = [name for event, name in seen if event == COMPILE_EVENT]
+    assert compiled.count("jit(_advance)") == 1, compiled
+    assert len(compiled) == len(set(compiled)), f"a program compiled twice in the sweep: {compiled}"
+    for (t, cfl), r in results.items():  # each run reached its own final time with its own step
+        assert r.t == pytest.approx(t, rel=1e-12)
+    assert results[(3.0, 0.3)].steps > results[(3.0, 0.9)].steps
+
+
+def test_steady_tolerances_and_save_intervals_reuse_the_program():
+    """The steady tolerance and the save interval are arguments too (or host-side stops)."""
+    jaxsph.simulate("bump-subcritical", 40, t_final=0.05)
+    with compile_events() as seen:
+        for t_final in (0.05, 0.1):
+            for tol in (1e-3, 1e-6):
+                r = jaxsph.simulate("bump-subcritical", 40, t_final=t_final, steady_tol=tol,
+                                    save_every=t_final / 2)
+                assert len(r.times) == 3
+    assert "jit(_advance)" not in [name for event, name in seen if event == COMPILE_EVENT], seen
