@@ -2,6 +2,12 @@
 when declared, keep the lake at rest exact, stay finite and never reverse the flow on thin
 films, close the water budget, receive stage times, and are differentiable.
 
+The default run checks each claim on one case of each option: the lake at rest with Manning
+friction on the three jittered lakes; every friction law and every integrator and both dtypes
+on thin films; the water budget with wb (Euler) and fv (SSP-RK3); stage times with ssprk2. ``--full``
+adds the lattice lakes, every friction law at rest with Euler and SSP-RK3, the float32 lake,
+the remaining thin-film and budget cases, and stage times with euler and ssprk3.
+
 Tolerances: exactness claims (lake at rest) are bit for bit; budgets are relative to the
 largest volume involved, in units of float64 eps (2.2e-16) times a modest factor.
 """
@@ -14,7 +20,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import EPS, full_cases, run_steps, share_model
+from conftest import EPS, FULL, full_cases, run_steps, share_model
 from conftest import LAKES, run_lakes
 from jaxsph.effects import Term
 from jaxsph.schemes import Tendency
@@ -62,7 +68,7 @@ def test_a_scene_without_effects_lowers_to_the_same_program_as_before_effects_ex
     assert operation_count(via_model) == operation_count(jax.jit(scheme_only).lower(p.state0).as_text())
 
 
-@pytest.mark.parametrize("jitter", [0.0, 0.4])
+@pytest.mark.parametrize("jitter", [pytest.param(0.0, marks=FULL), 0.4])  # the lattice: --full
 def test_lake_at_rest_stays_exact_with_manning_friction(jitter):
     """The three lakes on one particle set, one compiled rollout (:func:`conftest.share_model`)."""
     problems = share_model({scene: jaxsph.setup(with_effects(scene, jaxsph.Manning(0.033)), 100,
@@ -74,7 +80,7 @@ def test_lake_at_rest_stays_exact_with_manning_friction(jitter):
 
 @pytest.mark.parametrize("law, integrator", full_cases(
     [(law, i) for i in ("euler", "ssprk3") for law in LAWS],
-    [(LAWS[0], "euler"), (LAWS[1], "ssprk3"), (LAWS[2], "euler")]),  # each once; the rest: --full
+    []),  # --full (the default run: Manning at rest above, every law on thin films below)
     ids=lambda v: getattr(v, "name", v))
 def test_lake_at_rest_stays_exact_with_every_friction_law(law, integrator):
     p = jaxsph.setup(with_effects("lake-emerged", law), 100, jitter=0.4, seed=2)
@@ -83,6 +89,7 @@ def test_lake_at_rest_stays_exact_with_every_friction_law(law, integrator):
     np.testing.assert_array_equal(q, 0.0)
 
 
+@FULL  # float32 (the default run: float64 above; float32 friction on thin films below)
 def test_lake_at_rest_stays_exact_with_friction_in_float32():
     p = jaxsph.setup(with_effects("lake-emerged", jaxsph.Manning(0.033)), 100, jitter=0.4, seed=2,
                      dtype="float32")
@@ -107,7 +114,7 @@ FILM_CASES = [(law, integrator, dtype) for dtype in ("float64", "float32")
               for integrator in ("euler", "ssprk2", "ssprk3") for law in LAWS]
 #: every law, every integrator and both dtypes at least once (the rest: --full)
 FILM_DEFAULT = [(LAWS[0], "euler", "float64"), (LAWS[1], "ssprk2", "float32"),
-                (LAWS[2], "ssprk3", "float64"), (LAWS[0], "ssprk3", "float32")]
+                (LAWS[2], "ssprk3", "float64")]
 
 
 @pytest.mark.parametrize("law, integrator, dtype", full_cases(FILM_CASES, FILM_DEFAULT),
@@ -164,8 +171,7 @@ def test_friction_slows_the_dam_break_front():
 
 @pytest.mark.parametrize("scheme, integrator", full_cases(
     [(s, i) for i in ("euler", "ssprk3") for s in ("wb", "hydrostatic", "fv", "poster", "naive")],
-    [("wb", "ssprk3"), ("wb", "euler"), ("hydrostatic", "euler"), ("fv", "ssprk3"), ("poster", "euler"),
-     ("naive", "ssprk3")]))  # every scheme; both integrators with wb; the rest: --full
+    [("wb", "euler"), ("fv", "ssprk3")]))  # both integrators; the other schemes: --full
 def test_rain_plane_water_budget_closes(scheme, integrator):
     p = jaxsph.setup("rain-plane", 200, scheme=scheme)
     budget = jaxsph.water_budget(p, 1500, integrator=integrator)
@@ -208,8 +214,9 @@ class LeakyRain:
         return Term(dh=rate)
 
 
-@pytest.mark.parametrize("integrator, exact_for_linear", [("euler", False), ("ssprk2", True),
-                                                          ("ssprk3", True)])
+@pytest.mark.parametrize("integrator, exact_for_linear", [pytest.param("euler", False, marks=FULL),
+                                                          ("ssprk2", True),
+                                                          pytest.param("ssprk3", True, marks=FULL)])
 def test_stage_times_reach_the_right_hand_side(integrator, exact_for_linear):
     """Rain ``R t``: ``int_0^T R t dt = R T^2 / 2``; RK2/RK3 integrate it exactly when their stages
     see their own times, Euler (first order) does not."""

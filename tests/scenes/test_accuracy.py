@@ -1,12 +1,17 @@
 """Accuracy of scheme wb against exact solutions (first order, uniform lattice).
 
 L1 error ``(1/L) sum_i w_i |h_i - h_exact(x_i)|`` as the issue defines it.
+
+The convergence studies (bump-subcritical at N = 100 to 400, dam-stoker at N = 100 to 800, and
+the defect of kernel-gradient weights on jittered particles at N = 100 and 200) run with
+``--full``; the default run checks the transcritical cases and the exact solutions.
 """
 
 import numpy as np
 import pytest
 
 import jaxsph
+from conftest import FULL
 from jaxsph.scenes import exact
 from jaxsph.scenes import bump
 from jaxsph.studies.demo import observed_orders
@@ -22,6 +27,7 @@ def subcritical():
     return rows
 
 
+@FULL  # a convergence study
 def test_bump_subcritical_order_and_error(subcritical):
     errors = [row["l1"] for row in subcritical]
     order = observed_orders(subcritical)[("bump-subcritical", "wb")]
@@ -30,6 +36,7 @@ def test_bump_subcritical_order_and_error(subcritical):
     assert errors[-1] < 2e-3
 
 
+@FULL  # a convergence study
 def test_dam_stoker_converges():
     errors = [jaxsph.simulate("dam-stoker", n, scheme="wb").l1_error() for n in (100, 200, 400, 800)]
     assert all(b < a for a, b in zip(errors, errors[1:])), errors
@@ -74,6 +81,7 @@ def test_exact_dam_breaks_conserve_mass():
         assert np.all(h >= 0)
 
 
+@FULL  # four runs to steady state (the default run: S_i != 0 in tests/space by default)
 def test_kernel_gradient_schemes_are_inconsistent_on_jittered_particles():
     """Documented defect (poster: "loss of consistency"): on disordered
     particles ``S_i = sum_j w_j Psi_ij`` is O(J/dx), so the pair sum of a constant flux is not

@@ -4,6 +4,10 @@ bowl, rain on a plane, dam breaks with friction; and a user's own scene run from
 Tolerances: mass in Thacker's bowl is conserved to 1e-12 relative (acceptance); the exact
 solutions' own checks (quadrature, the PDE residual of Thacker's formula) are in units of the
 problem's scales times eps or of the finite-difference step used to check them.
+
+The default run checks MacDonald's transcritical channel against its exact depth and Thacker's
+bowl over five periods with wb; ``--full`` adds the MacDonald convergence studies (N = 200 to
+800) and the five periods with every other scheme.
 """
 
 import math
@@ -14,6 +18,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import FULL, full_cases
 from jaxsph.scenes import exact
 from jaxsph.cli import main
 from jaxsph.stepping import track_depth
@@ -21,6 +26,7 @@ from jaxsph.stepping import track_depth
 G = 9.81
 
 
+@FULL  # a convergence study (the default run: macdonald-trans near its exact depth below)
 @pytest.mark.parametrize("scene", ["macdonald-sub", "macdonald-super"])
 def test_macdonald_converges_to_its_exact_depth(scene):
     """First order from N = 200 on (measured, datum-free wb: sub 5.1e-3, 2.6e-3, 1.3e-3; super
@@ -78,7 +84,7 @@ def test_thacker_formula_solves_the_shallow_water_equations():
         assert np.max(np.abs(mass[wet])) < 1e-8 and np.max(np.abs(momentum[wet])) < 1e-7
 
 
-@pytest.mark.parametrize("scheme", list(jaxsph.SCHEMES))
+@pytest.mark.parametrize("scheme", full_cases([(s,) for s in jaxsph.SCHEMES], [("wb",)]))  # the rest: --full
 def test_thacker_keeps_mass_and_positivity_over_five_periods(scheme):
     p = jaxsph.setup("thacker", 400, scheme=scheme)
     s, t, steps, h_min = track_depth(p.model, p.state0, p.params, 5 * p.scene.t_final)[:4]

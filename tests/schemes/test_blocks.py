@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import FULL
 from jaxsph import JaxsphError, State
 from jaxsph.schemes.blocks import AUTO_FROM, DEFAULT_BLOCK, Blocks, check_block
 from jaxsph.schemes import wb_kernel as native
@@ -59,7 +60,10 @@ def assert_round_off(blocked, whole, factor=4):
 
 
 CASES = [
-    ("wb", "thacker", 0.0), ("wb", "bump-subcritical", 0.3), ("wb", "simple-wave", 0.0),
+    # quick tier: wb on the periodic wave (its walls, shorelines and jitter: the lakes, the rollout
+    # and the gradient below); wb on Thacker's bowl and the jittered bump with --full
+    pytest.param("wb", "thacker", 0.0, marks=FULL), pytest.param("wb", "bump-subcritical", 0.3, marks=FULL),
+    ("wb", "simple-wave", 0.0),
     ("fv", "thacker", 0.3), ("hydrostatic", "macdonald-trans", 0.3),
     ("naive", "thacker", 0.3),  # hydrodynamic: its whole suite passed with blocks forced (README)
 ]
@@ -87,7 +91,7 @@ def test_blocked_tendency_in_float32():
             np.testing.assert_allclose(b, w, rtol=0, atol=4 * float(np.finfo(np.float32).eps) * scale)
 
 
-@pytest.mark.parametrize("scene,jitter", [("lake-emerged", 0.4), ("lake-step", 0.3)])
+@pytest.mark.parametrize("scene,jitter", [("lake-emerged", 0.4), pytest.param("lake-step", 0.3, marks=FULL)])
 def test_blocked_lake_at_rest_is_exact(scene, jitter):
     """wb keeps lakes at rest exactly in blocks too: equal free surfaces give exact zeros in
     every pair, whichever loop computes them."""

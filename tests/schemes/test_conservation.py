@@ -35,15 +35,17 @@ def test_mass_conserved_with_walls(scheme, jitter):
 
 DEPTH_CASES = [(s, scene, j) for s in SCHEMES for scene in ("dam-ritter", "lake-emerged") for j in (0.0, 0.4)]
 #: every scheme on jittered particles, the scenes taken in turn (the rest: --full)
-DEPTH_DEFAULT = [(s, ("dam-ritter", "lake-emerged")[i % 2], 0.4) for i, s in enumerate(SCHEMES)]
+DEPTH_DEFAULT = [(s, ("dam-ritter", "lake-emerged")[i % 2], 0.4) for i, s in enumerate(SCHEMES)
+                 if s not in ("naive", "hydrostatic", "hydrodynamic")]  # their dams: test_positivity.py, test_hydrodynamic.py
 
 
 @pytest.mark.parametrize("scheme, scene, jitter", full_cases(DEPTH_CASES, DEPTH_DEFAULT))
 def test_depth_stays_non_negative_and_finite(scheme, scene, jitter):
     """``min h`` over every step (``track_depth``), not only where ``integrate`` already
-    refuses a negative depth (at the end of its chunks). By default every scheme on jittered
-    particles (the harder case) in one of the two scenes; both scenes and the lattice with
-    ``--full``."""
+    refuses a negative depth (at the end of its chunks). In the quick tier wb, poster and fv on
+    jittered particles (the harder case), the scenes taken in turn (naive's, hydrostatic's and
+    hydrodynamic's dams are in test_positivity.py and test_hydrodynamic.py); the other schemes,
+    both scenes and the lattice with ``--full``."""
     p = jaxsph.setup(scene, 150, scheme=scheme, jitter=jitter, seed=5)
     s, t, steps, h_min = track_depth(p.model, p.state0, p.params, 10.0)[:4]
     assert float(t) == 10.0 and int(steps) > 10
@@ -51,7 +53,7 @@ def test_depth_stays_non_negative_and_finite(scheme, scene, jitter):
     assert float(h_min) >= 0.0
 
 
-@pytest.mark.parametrize("integrator", ["ssprk2", "ssprk3"])
+@pytest.mark.parametrize("integrator", ["ssprk2", pytest.param("ssprk3", marks=FULL)])  # SSP-RK3: --full
 def test_ritter_positive_with_runge_kutta(integrator):
     p = jaxsph.setup("dam-ritter", 200, jitter=0.4)
     s, t, steps, h_min = track_depth(p.model, p.state0, p.params, p.scene.t_final, integrator=integrator)[:4]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import FULL
 from jaxsph.scenes import get_scene
 
 SHIFTS = (1.0, 5.0, 100.0)
@@ -34,7 +35,7 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("name", [n if n == "dam-ritter" else pytest.param(n, marks=FULL) for n in CASES])  # the rest: --full
 def test_wb_is_independent_of_the_datum(name):
     base = jaxsph.simulate(name, **CASES[name])
     for c in SHIFTS:

@@ -4,6 +4,11 @@ Tolerances, in units of the problem: depths are O(1) m and discharges O(1)-O(10)
 acceptance bound 1e-12 is about 5e3 eps of either; L1 errors (m^2) of 1e-10 allow the steady
 tolerance 1e-12 times the domain (25 m) and the relaxation constant. The larger cases (N = 200,
 400, jittered N = 200, the comparison tables) are in ``benchmarks/steady_states.py``.
+
+Quick tier: the exact start on 30 % jitter (subcritical), the fv weights, float32, the supercritical
+and transcritical runs, Ritter's dam and the lakes on the lattice; ``--full`` adds the lattice and
+supercritical exact starts, Rusanov, SSP-RK3, the cubic spline, the larger runs, bump-shock, Stoker's
+dam and the jittered lakes.
 """
 
 import jax
@@ -85,8 +90,8 @@ def test_cfl_speed_grows_where_the_reconstruction_deepens_the_water(q, deeper):
 
 # --- moving steady states ----------------------------------------------------------------------
 
-@pytest.mark.parametrize("scene", ["bump-subcritical", "bump-supercritical"])
-@pytest.mark.parametrize("jitter", [pytest.param(0.0, marks=FULL), 0.3])  # the lattice: --full
+@pytest.mark.parametrize("scene", ["bump-subcritical", pytest.param("bump-supercritical", marks=FULL)])
+@pytest.mark.parametrize("jitter", [pytest.param(0.0, marks=FULL), 0.3])  # the lattice and supercritical: --full
 def test_exact_steady_state_is_preserved(scene, jitter):
     """Started from the exact solution at the particles, 10 000 steps stay within 1e-12
     (lattice with kernel gradients; 30 % jitter with the default, zeroth-moment-consistent fvpm
@@ -105,8 +110,10 @@ def test_exact_steady_state_is_preserved(scene, jitter):
             assert dh > 1e-4
 
 
-@pytest.mark.parametrize("options", [dict(flux="rusanov"), dict(integrator="ssprk3"),
-                                     dict(kernel="cubic-spline"), dict(jitter=0.3, weights="fv")])
+@pytest.mark.parametrize("options", [pytest.param(dict(flux="rusanov"), marks=FULL),
+                                     pytest.param(dict(integrator="ssprk3"), marks=FULL),
+                                     pytest.param(dict(kernel="cubic-spline"), marks=FULL),
+                                     dict(jitter=0.3, weights="fv")])  # the fv weights; the rest: --full
 def test_exact_steady_state_with_other_fluxes_integrators_kernels_weights(options):
     options = dict(options)
     integrator = options.pop("integrator", "euler")
@@ -136,7 +143,7 @@ def test_kernel_gradients_on_jittered_particles_do_not_keep_it():
     assert np.max(np.abs(np.asarray(final.h) - h)) > 1e-3
 
 
-@pytest.mark.parametrize("n, jitter", full_cases([(50, 0.0), (100, 0.0), (100, 0.3)], [(50, 0.0), (100, 0.3)]))
+@pytest.mark.parametrize("n, jitter", full_cases([(50, 0.0), (100, 0.0), (100, 0.3)], [(50, 0.0)]))
 def test_subcritical_steady_state_reached_from_the_lake_at_rest(n, jitter):
     r = jaxsph.simulate("bump-subcritical", n, scheme="hydrodynamic", jitter=jitter, seed=1,
                         steady_tol=1e-12)
@@ -154,7 +161,7 @@ def test_supercritical_scene_is_supercritical_and_reached():
     assert r.residual <= 1e-12 and r.l1_error() <= 1e-10
 
 
-@pytest.mark.parametrize("scene", ["bump-transcritical", "bump-shock"])
+@pytest.mark.parametrize("scene", ["bump-transcritical", pytest.param("bump-shock", marks=FULL)])
 def test_transcritical_cases_converge_at_least_as_well_as_hydrostatic(scene):
     hydro = jaxsph.simulate(scene, 100, scheme="hydrodynamic")
     static = jaxsph.simulate(scene, 100, scheme="hydrostatic")
@@ -178,7 +185,7 @@ def test_rule_switches_to_hydrostatic_only_near_the_critical_point():
     assert far.sum() > 40 and np.all(share[far] == 1)
 
 
-@pytest.mark.parametrize("scene", ["dam-stoker", "dam-ritter"])
+@pytest.mark.parametrize("scene", [pytest.param("dam-stoker", marks=FULL), "dam-ritter"])
 def test_dam_breaks_as_accurate_as_hydrostatic(scene):
     hydro = jaxsph.simulate(scene, 200, scheme="hydrodynamic")
     static = jaxsph.simulate(scene, 200, scheme="hydrostatic")
@@ -190,7 +197,7 @@ def test_dam_breaks_as_accurate_as_hydrostatic(scene):
     assert abs(float(np.sum(hydro.w * hydro.h)) - m0) <= 1e-12 * m0
 
 
-@pytest.mark.parametrize("jitter", [0.0, 0.4])
+@pytest.mark.parametrize("jitter", [0.0, pytest.param(0.4, marks=FULL)])  # jittered: --full
 def test_lake_at_rest_is_exact(jitter):
     """The three lakes on one particle set: one model, so one compiled rollout
     (:func:`conftest.share_model`)."""

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import LAKES, full_cases, run_lakes, run_steps, share_model
+from conftest import FULL, LAKES, full_cases, run_lakes, run_steps, share_model
 
 STEPS = 10_000
 N = 100
@@ -45,7 +45,7 @@ def test_initial_lake_is_exactly_at_rest():
         assert np.all(z[~wet] >= level)
 
 
-@pytest.mark.parametrize("jitter", [0.0, 0.4])
+@pytest.mark.parametrize("jitter", [pytest.param(0.0, marks=FULL), 0.4])  # the lattice: --full
 @pytest.mark.parametrize("weights", ["sph", "fvpm"])
 def test_wb_lake_at_rest_is_exact(jitter, weights):
     problems = shared_lakes(N, scheme="wb", jitter=jitter, seed=1, weights=weights)
@@ -60,7 +60,7 @@ def test_wb_lake_at_rest_is_exact(jitter, weights):
             assert (~wet).sum() > 0
 
 
-@pytest.mark.parametrize("jitter", [0.0, 0.4])
+@pytest.mark.parametrize("jitter", [0.0, pytest.param(0.4, marks=FULL)])
 def test_naive_lake_at_rest_is_not_balanced(jitter):
     problems = shared_lakes(N, scheme="naive", jitter=jitter, seed=1)
     for scene, (h, q) in run_lakes(problems, STEPS).items():
@@ -69,7 +69,7 @@ def test_naive_lake_at_rest_is_not_balanced(jitter):
 
 
 @pytest.mark.parametrize("scheme", ["hydrostatic", "fv"])
-@pytest.mark.parametrize("jitter", [0.0, 0.4])
+@pytest.mark.parametrize("jitter", [pytest.param(0.0, marks=FULL), 0.4])  # the lattice: --full
 def test_hydrostatic_baselines_are_exact_too(scheme, jitter):
     p = jaxsph.setup("lake-emerged", N, scheme=scheme, jitter=jitter, seed=2)
     h, q, _ = run_steps(p, 2000)

@@ -111,14 +111,14 @@ def test_dam_over_topography_stays_positive(scheme, integrator):
 
 
 @pytest.mark.parametrize("integrator", ["ssprk3"])
-@pytest.mark.parametrize("scene", list(SCENES))
+@pytest.mark.parametrize("scene", [s if s == "cliff" else pytest.param(s, marks=FULL) for s in SCENES])
 def test_wb_small_cfl_stays_positive(scene, integrator):
     h_min, t, finite = min_depth(SCENES[scene], "wb", integrator, 0.05, t_final=0.5)
     assert finite and t == 0.5
     assert h_min >= 0.0
 
 
-@pytest.mark.parametrize("integrator", ["ssprk2", "ssprk3"])
+@pytest.mark.parametrize("integrator", ["ssprk2", pytest.param("ssprk3", marks=FULL)])
 def test_poster_emerged_lake_drifts_but_stays_positive(integrator):
     """Poster is not balanced at the emerged crest (a slow drift, see test_poster.py), but the
     multi-stage integrators must not blow up."""

@@ -7,7 +7,8 @@
   both; partly emerged where the level lies below the highest bed) and random kernel widths.
 * Positivity: one step under the CFL rule keeps ``h >= 0`` from random admissible states (exact
   zeros, films of 1e-12 to 1e-6 m, bounded velocities) for every scheme and integrator
-  (SSP-RK2 by default for poster and fv, for the other schemes with ``--full``).
+  (quick tier: Euler for every scheme, SSP-RK2 for poster and fv, SSP-RK3 for fv; the rest and
+  wb with ``fvpm`` weights with ``--full``).
 * Mass: with walls at both ends ``sum_i w_i h_i`` changes by round-off only over several steps.
 
 The shrunk counterexamples of failures found (and mended) are kept as explicit examples; see
@@ -250,11 +251,14 @@ def _key(case):
 
 
 def _default_run(case):
-    """SSP-RK2 runs in the default run for poster and fv (the schemes whose counterexamples above
-    came from the multi-stage integrators), for the others with ``--full`` (CI time; Euler and
-    SSP-RK3 run for every scheme by default)."""
-    scheme, integrator, _ = case
-    return integrator != "ssprk2" or scheme in ("poster", "fv")
+    """The quick tier: Euler for every scheme (whose one-step programs the mass test applies
+    too), SSP-RK2 for poster and fv (the schemes whose counterexamples above came from the
+    multi-stage integrators) and SSP-RK3 for fv; the rest, and wb with ``fvpm`` weights, with
+    ``--full`` (a second case of the same property)."""
+    scheme, integrator, weights = case
+    if weights != "own":
+        return False
+    return integrator == "euler" or (integrator, scheme) in (("ssprk2", "poster"), ("ssprk2", "fv"), ("ssprk3", "fv"))
 
 
 CASES = [pytest.param(*c, marks=([pytest.mark.xfail(strict=True, reason=KNOWN_FAILURES[_key(c)])]
@@ -294,7 +298,8 @@ MASS_STEPS = 5
 MASS_CASES = [(s, jaxsph.get_scheme(s).weights.name) for s in jaxsph.SCHEMES] + [("wb", "fvpm")]
 
 
-@pytest.mark.parametrize("scheme, weights", MASS_CASES)
+@pytest.mark.parametrize("scheme, weights", [pytest.param(*c, marks=FULL) if c == ("wb", "fvpm") else c
+                                             for c in MASS_CASES])  # wb with fvpm weights: --full
 def test_mass_is_conserved_with_walls(scheme, weights):
     """Walls at both ends, several Euler CFL steps from a random admissible state (the one-step
     programs of the positivity test, applied in turn): ``|sum w h (after) - sum w h (before)|

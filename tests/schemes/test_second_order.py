@@ -4,13 +4,17 @@ no new oscillations at shocks, lakes at rest still exact, ghost slopes by bounda
 Orders are least-squares slopes of ``log L1(h)`` between two particle counts on the lattice; the
 bounds are the acceptance bounds of the issue (1.7 on bump-subcritical, 1.5 on the smooth
 unsteady simple wave). Lakes at rest are compared bit for bit with the initial state.
+
+Quick tier: one scheme per study (fv on the bump and at the jump, wb with van Albada on the simple
+wave and with minmod at the dam break) and the lakes of each scheme, limiter and layout once;
+``--full`` runs the other schemes and limiters.
 """
 
 import numpy as np
 import pytest
 
 import jaxsph
-from conftest import full_cases
+from conftest import FULL, full_cases
 from test_lake_at_rest import assert_exactly_at_rest, lake_errors, run_lakes, shared_lakes
 
 
@@ -24,9 +28,9 @@ def order(scene, scheme, limiter, sizes, integrator="ssprk3", t_final=None):
     return float(np.log(errors[0] / errors[1]) / np.log(sizes[1] / sizes[0])), errors
 
 
-@pytest.mark.parametrize("scheme, limiter, sizes", [("hydrostatic", "vanalbada", (100, 200)),
+@pytest.mark.parametrize("scheme, limiter, sizes", [pytest.param("hydrostatic", "vanalbada", (100, 200), marks=FULL),
                                                     ("fv", "minmod", (100, 200)),
-                                                    ("wb", "minmod", (100, 200))])
+                                                    pytest.param("wb", "minmod", (100, 200), marks=FULL)])  # fv; the rest: --full
 def test_second_order_on_the_subcritical_bump(scheme, limiter, sizes):
     """To t = 250 s, past the time the steady state is reached (about 215 s at N = 200 and 400;
     with minmod the residual of some runs then stalls above the scene's tolerance instead of
@@ -38,7 +42,7 @@ def test_second_order_on_the_subcritical_bump(scheme, limiter, sizes):
     assert errors[1] < first / 5  # and far more accurate than first order at the same N
 
 
-@pytest.mark.parametrize("scheme, limiter", [("wb", "vanalbada"), ("hydrostatic", "minmod")])
+@pytest.mark.parametrize("scheme, limiter", [("wb", "vanalbada"), pytest.param("hydrostatic", "minmod", marks=FULL)])
 def test_second_order_on_the_smooth_simple_wave(scheme, limiter):
     observed, errors = order("simple-wave", scheme, limiter, (100, 200), integrator="ssprk3")
     assert observed >= 1.5, (observed, errors)
@@ -66,7 +70,7 @@ def test_simple_wave_reference_solves_the_equations():
 
 @pytest.mark.parametrize("scheme, limiter", full_cases(
     [(s, lim) for s in ("wb", "hydrostatic", "fv") for lim in ("minmod", "vanalbada")],
-    [("wb", "minmod"), ("hydrostatic", "vanalbada"), ("fv", "minmod")]))  # each once; the rest: --full
+    [("wb", "minmod")]))  # fv at the hydraulic jump, van Albada in the simple wave; the rest: --full
 def test_no_new_oscillations_in_the_dam_break(scheme, limiter):
     first = jaxsph.simulate("dam-stoker", 200, scheme=scheme, integrator="ssprk2")
     second = jaxsph.simulate("dam-stoker", 200, scheme=scheme, integrator="ssprk2", order=2, limiter=limiter)
@@ -100,7 +104,7 @@ def test_turning_points_filter():
     assert turning_points(h, 1e-11) == [2, 3, 4, 5]
 
 
-@pytest.mark.parametrize("scheme", ["hydrostatic", "fv"])
+@pytest.mark.parametrize("scheme", [pytest.param("hydrostatic", marks=FULL), "fv"])
 def test_no_overshoot_at_the_hydraulic_jump(scheme):
     """bump-shock with minmod: downstream of the jump the depth never exceeds the outflow depth
     (an overshoot there is the oscillation a limiter must prevent) and the error is lower than
@@ -121,8 +125,7 @@ def test_no_overshoot_at_the_hydraulic_jump(scheme):
 LAKE_CASES = [(s, lim, j) for s in ("wb", "hydrostatic", "fv") for lim in ("minmod", "vanalbada")
               for j in (0.0, 0.4)]
 #: each scheme, limiter and layout at least once (the rest: --full)
-LAKE_DEFAULT = [("wb", "minmod", 0.4), ("hydrostatic", "vanalbada", 0.4), ("fv", "minmod", 0.0),
-                ("wb", "vanalbada", 0.0)]
+LAKE_DEFAULT = [("wb", "minmod", 0.4), ("hydrostatic", "vanalbada", 0.4), ("fv", "minmod", 0.0)]
 
 
 @pytest.mark.parametrize("scheme, limiter, jitter", full_cases(LAKE_CASES, LAKE_DEFAULT))

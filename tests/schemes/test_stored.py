@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxsph
+from conftest import FULL
 from jaxsph import schemes
 from jaxsph._stored import anywhere, stored_then
 from jaxsph.stepping.integrators import ROUND_OFF, drop_round_off
@@ -110,6 +111,7 @@ def tendencies_as_is_and_patched(monkeypatch, p, state, name, replacement):
     return as_is[:3], patched[:3]
 
 
+@FULL  # the README's claim: test_wb_without_films_equals_its_shoreline_branch
 def test_wb_tendencies_are_those_without_the_boundary(monkeypatch):
     """``wb`` on a moving jittered bump and on Thacker's bowl with dry banks, with and without
     the boundary (jitted both ways): dh, dq and the rate agree to 16 eps of their largest

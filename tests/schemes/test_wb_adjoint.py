@@ -1,5 +1,8 @@
 """The hand-written reverse mode of ``wb`` (first order, HLL) against ``jax.vjp`` of the plain
-scheme: the same cotangents, to round-off, on wet, moving, dry, tied and resting states."""
+scheme: the same cotangents, to round-off, on wet, moving, dry, tied and resting states.
+
+Quick tier: the cases on 60 particles and 5 stencil rows, which share their programs; Thacker's bowl
+(another size, so other programs) with ``--full``."""
 
 from functools import partial
 
@@ -13,6 +16,7 @@ from jaxsph.schemes import wb as wb_module
 from jaxsph.schemes import wb_adjoint
 from jaxsph.schemes.fluxes import hll
 from jaxsph.space.operators import PairOperator
+from conftest import FULL
 from jaxsph.schemes import FILM_DEPTH, fields
 from jaxsph.schemes.wb import wb
 
@@ -76,7 +80,7 @@ CASES = {"moving-bump": moving_bump, "thacker": thacker_later, "ritter-front": r
          "emerged-lake": emerged_lake, "wide-kernel": wide_kernel}
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=FULL) if n == "thacker" else n for n in CASES])
 def test_hand_written_cotangents_equal_jax_vjp(name):
     p, state = CASES[name]()
     model = p.model

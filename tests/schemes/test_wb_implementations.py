@@ -59,7 +59,8 @@ inputs are the reference's. Compiling JAX's reverse pass of the XLA code takes a
 at ``K`` rows itself is compiled for every ``K`` (the kernel and the hand pass are checked
 against it, and it against the 8-row reference). Every program is compiled once
 (:func:`program`; hypothesis varies values only, and an explicit example per ``(K, dtype)``
-runs every shape). They are not written to JAX's persistent cache (see
+runs every shape). That is the ``--full`` tier; the quick tier draws float64 examples with
+``K = 1..3`` rows against a 4-row reference (:data:`QUICK_ROWS`), the same checks on fewer shapes. They are not written to JAX's persistent cache (see
 :func:`no_persistent_cache_write`), so every run compiles them: about 5 to 6 min on 2 cores,
 nearly all of it lowering and compiling the 18 programs.
 
@@ -105,6 +106,9 @@ FORWARD_TOLERANCE = 8
 ADJOINT_TOLERANCE = 4
 #: generated examples (after the explicit ones); an example costs milliseconds once compiled
 EXAMPLES = 300
+#: the quick tier (without ``--full``): float64, K = 1..3 rows, a 4-row reference (whose reverse
+#: pass compiles in seconds, where the 8-row one takes about a minute per dtype)
+QUICK_ROWS, QUICK_REF, QUICK_DTYPES = (1, 2, 3), 4, (np.float64,)
 
 
 @functools.cache
@@ -173,23 +177,23 @@ def no_persistent_cache_write():
         jax.config.update(option, before)
 
 
-def as_reference_rows(h, q, Z, rw, lw):
-    """The same problem with ``K_REF`` rows: ``K_REF - K`` more ends (copies) on each side, the
+def as_reference_rows(h, q, Z, rw, lw, k_ref=K_REF):
+    """The same problem with ``k_ref`` rows: ``k_ref - K`` more ends (copies) on each side, the
     extra pairs and rows of zero weight."""
     K, m = rw.shape
-    s = K_REF - K
+    s = k_ref - K
     ends = [np.pad(v, s, mode="edge") for v in (h, q, Z)]
     wide = []
     for w in (rw, lw):
-        padded = np.zeros((K_REF, m + s), w.dtype)
+        padded = np.zeros((k_ref, m + s), w.dtype)
         padded[:K, s : s + m] = w
         wide.append(padded)
     return (*ends, *wide)
 
 
-def from_reference_rows(cotangents, K):
+def from_reference_rows(cotangents, K, k_ref=K_REF):
     """The reference's cotangents at the ``K``-row inputs (:func:`as_reference_rows`)."""
-    s, m = K_REF - K, N + K
+    s, m = k_ref - K, N + K
     h, q, Z, rw, lw = (np.asarray(v) for v in cotangents)
     return h[s : s + N + 2 * K], q[s : s + N + 2 * K], Z[s : s + N + 2 * K], rw[:K, s : s + m], lw[:K, s : s + m]
 
@@ -296,11 +300,12 @@ def explicit_problem(K: int, dtype):
 
 
 @st.composite
-def problems(draw):
-    """``(K, layout, dtype, kind, (h, q, Z, rw, lw), bars)`` as the module docstring says."""
-    K = draw(st.integers(1, K_REF))
+def problems(draw, rows=tuple(range(1, K_REF + 1)), dtypes=DTYPES):
+    """``(K, layout, dtype, kind, (h, q, Z, rw, lw), bars)`` as the module docstring says, with
+    ``K`` in ``rows`` and ``dtype`` in ``dtypes``."""
+    K = draw(st.sampled_from(rows))
     layout = draw(st.sampled_from(("lattice", "jittered") if K > 1 else ("lattice",)))
-    dtype = draw(st.sampled_from(DTYPES))
+    dtype = draw(st.sampled_from(dtypes))
     kind = draw(st.sampled_from(KINDS))
     L = N + 2 * K
     wet = _floats(1e-3, 3.0, dtype) | _floats(2e-6, 1e-3, dtype)
@@ -326,7 +331,11 @@ def problems(draw):
     return K, layout, np.dtype(dtype), kind, (h, q, Z, rw, lw), bars
 
 
-def test_the_three_implementations_agree():
+def test_the_three_implementations_agree(request):
+    full = request.config.getoption("--full")
+    rows = tuple(range(1, K_REF + 1)) if full else QUICK_ROWS
+    k_ref = K_REF if full else QUICK_REF
+    dtypes = DTYPES if full else QUICK_DTYPES
     kernel = native.available()
     if REQUIRED:
         assert kernel, "jaxsph.schemes._wb_native is missing: pip install . found no C++ compiler"
@@ -338,7 +347,7 @@ def test_the_three_implementations_agree():
     @settings(derandomize=True, database=None, max_examples=EXAMPLES, deadline=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                      HealthCheck.large_base_example])
-    @given(problems())
+    @given(problems(rows, dtypes))
     def check(problem):
         K, layout, dtype, kind, args, bars = problem
         eps = float(np.finfo(dtype).eps)
@@ -350,15 +359,15 @@ def test_the_three_implementations_agree():
         scales = physical_scales(*args)[1]
         bar_scales = cotangent_scales(args, bars)
 
-        reference, reference_bars = program("reference", K_REF, dtype)(as_reference_rows(*args), bars)
-        reference_bars = from_reference_rows(reference_bars, K)
+        reference, reference_bars = program("reference", k_ref, dtype)(as_reference_rows(*args, k_ref), bars)
+        reference_bars = from_reference_rows(reference_bars, K, k_ref)
         parts = program("all" if kernel else "xla", K, dtype)(args, bars)
         xla, hand, hand_bars = parts[:3]
         for values in (xla, hand, reference):
             assert all(v.dtype == dtype for v in values)
 
         # (a) forward values
-        assert_forward_close(xla, reference, scales, eps, f"XLA code at {K} rows vs {K_REF} rows")
+        assert_forward_close(xla, reference, scales, eps, f"XLA code at {K} rows vs {k_ref} rows")
         assert_forward_close(hand, xla, scales, eps, "with_adjoint(XLA) forward vs XLA code")
         # (b) reverse pass
         assert_cotangents_close(hand_bars, reference_bars, bar_scales, eps, "with_adjoint(XLA) vs jax.vjp(XLA)")
@@ -380,8 +389,8 @@ def test_the_three_implementations_agree():
             for name, values in (("kernel", own), ("with_adjoint(_kernel_forward)", through_hand)):
                 assert np.all(np.asarray(values[0]) == 0) and np.all(np.asarray(values[1]) == 0), name
 
-    for K in range(1, K_REF + 1):  # every shape and dtype at least once
-        for dtype in DTYPES:
+    for K in rows:  # every shape and dtype at least once
+        for dtype in dtypes:
             check = example(explicit_problem(K, dtype))(check)
     check()
     # every kind of state was drawn (derandomized: the same examples every run)

@@ -10,7 +10,12 @@ path to round-off (the reverse pass is the same code).
 ``JAXSPH_REQUIRE_NATIVE=1`` (set by ``.ci/run``): a missing kernel fails these tests instead of
 skipping them, so that CI notices a build that fell back to XLA's code. Where the kernel runs is
 decided by :func:`jaxsph.schemes.wb_kernel.kernel_path` alone: its reasons are checked here too.
-The property test over random states is ``tests/schemes/test_wb_implementations.py``."""
+The property test over random states is ``tests/schemes/test_wb_implementations.py``.
+
+Quick tier: one case of each claim (values on the threaded tiles in float64 and on a partial tile in
+float32, the lake on the lattice, vmap over states, the model's path for wb and wb-xla); ``--full``
+adds the other layouts, widths and dtypes, the jittered lake, nine rows, the nested vmap and the
+model's path for float32, order 2 and Rusanov."""
 
 import os
 import re
@@ -23,6 +28,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import FULL, full_cases
 from jaxsph.schemes import wb_kernel as native
 from jaxsph.schemes import wb
 from jaxsph.schemes import WB_AUTODIFF, WB_XLA
@@ -87,8 +93,10 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
-@pytest.mark.parametrize("case", CASES)
+#: quick tier: the threaded tiles in float64 and the partial tile in float32 (the other cases: --full)
+@pytest.mark.parametrize("case, dtype", full_cases(
+    [(c, d) for c in CASES for d in ("float64", "float32")],
+    [("stoker-threaded", "float64"), ("three-particles", "float32")]))
 def test_kernel_agrees_with_xla(case, dtype):
     p = jaxsph.setup(**CASES[case], dtype=dtype)
     args = kernel_inputs(p, moving_state(p, seed=5))
@@ -102,7 +110,7 @@ def test_kernel_agrees_with_xla(case, dtype):
         assert np.max(np.abs(a - b)) <= TOLERANCE * eps * scale, (name, np.max(np.abs(a - b)) / (eps * scale))
 
 
-@pytest.mark.parametrize("jitter", [0.0, 0.45])
+@pytest.mark.parametrize("jitter", [0.0, pytest.param(0.45, marks=FULL)])  # jittered: --full
 def test_kernel_keeps_a_lake_at_rest_exactly(jitter):
     """Wet lake over a bump on (dis)ordered particles: dh and dq exactly 0 from the kernel."""
     p = jaxsph.setup("lake-immersed", 400, jitter=jitter, seed=2)
@@ -111,6 +119,7 @@ def test_kernel_keeps_a_lake_at_rest_exactly(jitter):
     assert np.all(got[2] > 0)
 
 
+@FULL  # the 9-row reason alone: test_kernel_path_reasons
 def test_more_rows_than_the_kernel_holds_run_xla_code():
     """Nine stencil rows (kernel width 4.5 dx): the kernel does not apply, wb runs XLA's code."""
     p = jaxsph.setup("bump-subcritical", 300, ratio=4.5)
@@ -138,6 +147,7 @@ def test_films_take_the_xla_code_bit_for_bit():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@FULL  # vmap over states alone: test_vmap_calls_the_kernel_per_member
 def test_vmap_batches_members_into_one_call():
     """vmap over states, over weights too, and nested: each member as its own call, bit for bit."""
     p = jaxsph.setup("dam-stoker", 1500, jitter=0.2, seed=4)
@@ -239,17 +249,20 @@ def test_kernel_path_reasons(scheme, order, flux, dtypes, offsets, compiled, rea
     assert native.kernel_path(WB, 1, "hll", ["float64"] * 5, 2).compiled == native.available()
 
 
-def test_the_models_kernel_path():
+@pytest.mark.parametrize("options, reason", [
+    (dict(), None), pytest.param(dict(dtype="float32"), None, marks=FULL),
+    (dict(scheme=WB_XLA), "scheme wb-xla"), pytest.param(dict(order=2), "first order only", marks=FULL),
+    pytest.param(dict(flux="rusanov"), "HLL flux only", marks=FULL)])  # quick: the kernel and wb-xla
+def test_the_models_kernel_path(options, reason):
     """A problem's model names its path: the kernel for wb at first order with HLL in float64 and
     float32, XLA's code for wb-xla, order 2 and Rusanov; only the kernel path calls the kernel."""
-    for options in (dict(), dict(dtype="float32")):
+    if reason is None:
         p = jaxsph.setup("dam-stoker", 60, **options)
         assert p.model.kernel_path.compiled
         # the Result of a run names the path that ran
         assert jaxsph.run(p, t_final=0.2).kernel_path == p.model.kernel_path.reason
         assert p.model.kernel_path.reason.startswith("compiled kernel")
-    for options, reason in ((dict(scheme=WB_XLA), "scheme wb-xla"), (dict(order=2), "first order only"),
-                            (dict(flux="rusanov"), "HLL flux only")):
+    else:
         p = jaxsph.setup("dam-stoker", 60, **options)
         assert not p.model.kernel_path.compiled and reason in p.model.kernel_path.reason
         assert jaxsph.run(p, t_final=0.2).kernel_path == p.model.kernel_path.reason

@@ -1,4 +1,7 @@
-"""Kernels, particle sets, neighbourhoods, pair weights and fluxes."""
+"""Kernels, particle sets, neighbourhoods, pair weights and fluxes.
+
+``--full`` adds the first moment at a second kernel ratio and the check that a wider
+neighbourhood capacity changes no result."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import EPS
+from conftest import EPS, FULL
 from jaxsph.space import neighbours
 from jaxsph.space.boundaries import Periodic, Wall
 from jaxsph.schemes.fluxes import hll, rusanov, wave_speeds
@@ -34,7 +37,7 @@ def test_kernel_normalised_and_derivative_consistent(name):
     assert abs(float(jax.grad(total)(l))) < 1e-8
 
 
-@pytest.mark.parametrize("ratio, m1", [(1.3, 1.00998), (2.0, 0.99609)])
+@pytest.mark.parametrize("ratio, m1", [(1.3, 1.00998), pytest.param(2.0, 0.99609, marks=FULL)])
 def test_first_moment_on_lattice_matches_design_and_correction_removes_it(ratio, m1):
     parts = lattice(100, (0.0, 1.0))
     nb = neighbours.build(parts, Wall(), Wall(), radius=2 * ratio * 0.01)
@@ -120,6 +123,7 @@ def test_kernel_support_wider_than_neighbourhood_is_refused():
     assert np.all(np.isfinite(np.asarray(q.rollout(5, params=wide).state.h)))
 
 
+@FULL  # a second capacity of the same run (the default run: the refusal above)
 def test_wider_capacity_does_not_change_results():
     a = jaxsph.setup("bump-subcritical", 60, jitter=0.3)
     b = jaxsph.setup("bump-subcritical", 60, jitter=0.3, max_ratio=2.5)

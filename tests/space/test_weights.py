@@ -3,6 +3,13 @@
 Tolerances: zeroth moments relative to ``sum_j w_j |Psi_ij|`` (the size of each term), 1e-13
 (acceptance; measured 3e-15 to 1e-14); weights against an independent NumPy quadrature 1e-12
 relative to the largest weight.
+
+The default run checks the zeroth moment on one kernel and jitter, every family's symmetry, the
+quadrature, the derivative in the kernel width, the defaults, sph and fv in a dry dam break,
+and each family once in the lake at rest (each balanced scheme once). ``--full`` adds the other kernels and
+jitters, the periodic and lattice moments, the momentum of a flat dam break, the convergence
+study on jittered particles (bump-subcritical, N = 100 and 200, fvpm against sph) and the rest
+of the scheme x family products.
 """
 
 import jax
@@ -11,7 +18,7 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import EPS, full_cases, run_steps
+from conftest import EPS, FULL, full_cases, run_steps
 from jaxsph.space import neighbours
 from jaxsph._errors import JaxsphError
 from jaxsph.space.boundaries import Periodic, Wall
@@ -39,7 +46,7 @@ def relative_zeroth_moment(op):
 
 @pytest.mark.parametrize("kernel, jitter", full_cases(
     [(k, j) for k in KERNELS for j in (0.0, 0.3, 0.45)],
-    [(k, j) for k, j in zip(KERNELS, (0.0, 0.3, 0.45))]))  # each kernel and jitter once; the rest: --full
+    [("cubic-spline", 0.45)]))  # one kernel, the largest jitter; the rest: --full
 def test_fvpm_zeroth_moment_vanishes(kernel, jitter):
     parts = jittered(120, (0.0, 3.0), jitter, seed=3)
     _, op = fvpm_operator(parts, kernel)
@@ -52,6 +59,7 @@ def test_fvpm_zeroth_moment_vanishes(kernel, jitter):
         assert relative_zeroth_moment(family.operator(nb, KERNELS[kernel], width, jnp.float64)).max() > 1e-2
 
 
+@FULL  # periodic ends (the default run: walls above)
 def test_fvpm_zeroth_moment_vanishes_periodic():
     _, op = fvpm_operator(jittered(80, (0.0, 1.0), 0.45, seed=1), left=Periodic(), right=Periodic())
     assert relative_zeroth_moment(op).max() <= 1e-13
@@ -110,6 +118,7 @@ def test_fvpm_matches_an_independent_quadrature():
             assert abs(ours - beta_ref[p, K + p + k]) <= 1e-12 * scale
 
 
+@FULL  # the lattice (the default run: the quadrature above on jittered particles)
 def test_fvpm_first_moment_is_one_on_the_lattice():
     nb, op = fvpm_operator(lattice(100, (0.0, 1.0)))
     np.testing.assert_allclose(np.asarray(first_moment(op, nb, jnp.float64)), 1.0, rtol=0, atol=64 * EPS)
@@ -182,7 +191,7 @@ def test_fvpm_refuses_a_kernel_wider_than_its_neighbourhood():
         p.model.operator(1.5 * p.params.kernel_width)
 
 
-@pytest.mark.parametrize("weights", ["fvpm", "sph"])
+@pytest.mark.parametrize("weights", [pytest.param("fvpm", marks=FULL), pytest.param("sph", marks=FULL)])
 def test_momentum_of_a_flat_dam_break_with_walls(weights):
     """Before the waves reach the walls, d/dt sum_i w_i q_i = g (h_L^2 - h_R^2) / 2 exactly (the
     wall forces), if the pair sums conserve momentum: they do with fvpm (S_i = 0), not with sph on
@@ -210,20 +219,21 @@ def jittered_bump_errors():
     return errors
 
 
+@FULL  # a convergence study, four runs to steady state (the default run: the zeroth moment above)
 def test_wb_converges_on_jittered_particles_with_fvpm(jittered_bump_errors):
     e = jittered_bump_errors
     assert np.log2(e["fvpm", 100] / e["fvpm", 200]) >= 0.8
     assert e["fvpm", 200] < 4e-3
 
 
+@FULL  # the defect itself (S_i != 0) is checked by default in test_fvpm_zeroth_moment_vanishes
 def test_wb_does_not_converge_on_jittered_particles_with_kernel_gradients(jittered_bump_errors):
     e = jittered_bump_errors
     assert e["sph", 200] > e["sph", 100] > 10 * e["fvpm", 100]
 
 
-#: wb with every family, every other scheme with one (the rest: --full)
-FAMILY_DEFAULT = [("wb", "sph"), ("wb", "fv"), ("wb", "fvpm"), ("poster", "fv"), ("naive", "fvpm"),
-                  ("hydrostatic", "sph"), ("fv", "fvpm"), ("hydrodynamic", "fv")]
+#: sph and fv once (fvpm on jittered particles: the lake below and the defaults above; the rest: --full)
+FAMILY_DEFAULT = [("hydrostatic", "sph"), ("poster", "fv")]
 
 
 @pytest.mark.parametrize("scheme, weights", full_cases([(s, w) for s in SCHEMES for w in WEIGHTS], FAMILY_DEFAULT))
@@ -239,7 +249,7 @@ def test_every_scheme_runs_with_every_family(scheme, weights):
 
 @pytest.mark.parametrize("scheme, weights", full_cases(
     [(s, w) for s in ("wb", "hydrostatic", "hydrodynamic") for w in WEIGHTS],
-    [("wb", "sph"), ("wb", "fv"), ("wb", "fvpm"), ("hydrostatic", "fvpm"), ("hydrodynamic", "fv")]))
+    [("wb", "sph"), ("hydrostatic", "fvpm"), ("hydrodynamic", "fv")]))  # each family and scheme once
 def test_balanced_schemes_stay_exact_with_every_family(scheme, weights):
     p = jaxsph.setup("lake-emerged", 80, scheme=scheme, weights=weights, jitter=0.4, seed=2)
     h, q, _ = run_steps(p, 1000)

@@ -1,4 +1,5 @@
-"""Lake at rest inside the compiled loops: every exact scheme x every integrator stays bit for bit.
+"""Lake at rest inside the compiled loops: every exact scheme x every integrator stays bit for bit
+(with ``--full``; the default run compiles one integrator per scheme, see the rollout test).
 
 Eager stepping runs one XLA operation at a time and rounds every product; inside ``jit``
 (``lax.scan`` of ``Problem.rollout``, ``lax.while_loop`` of ``jaxsph.run``) XLA fuses the step,
@@ -75,13 +76,19 @@ def test_the_lakes_start_exactly_at_rest():
     assert z.min() == 0.0 and z.max() == 1.0  # both sides of the cliff are under water
 
 
+#: the integrator of each scheme's program in the default run, every integrator once across the
+#: schemes; ``hydrostatic`` (the scheme that once missed, with SSP-RK2 and SSP-RK3) also with XLA's
+#: default options
+DEFAULT_RUN = {"wb": "ssprk2", "hydrostatic": "ssprk3", "fv": "ssprk3", "hydrodynamic": "euler"}
+
+
 def option_sets(scheme, integrator, full):
     """The (label, compile options) pairs the rollout test compiles for ``scheme`` and
     ``integrator``: see its docstring."""
     sets = []
-    if full or integrator == "ssprk3" or scheme == "wb":
+    if full or DEFAULT_RUN[scheme] == integrator:
         sets.append(("COMPILER_OPTIONS", jaxsph.COMPILER_OPTIONS))
-    if full or integrator == "ssprk3":
+    if full or (scheme, integrator) == ("hydrostatic", "ssprk3"):
         sets.append(("default options", {}))
     return sets
 
@@ -94,11 +101,13 @@ def test_rollout_under_jit_stays_bit_for_bit_at_rest(scheme, jitter, request):
     jaxsph's own programs (``jaxsph.COMPILER_OPTIONS``: 512-bit vectors, which change how the
     loops are vectorised) and with XLA's default options.
 
-    The default run compiles SSP-RK3 (the program that fuses most, where ``hydrostatic`` once
-    missed) with both option sets for every scheme, and Euler and SSP-RK2 with jaxsph's options
-    for ``wb``; ``--full`` compiles every integrator with both option sets for every scheme
-    (leaving out the other schemes' Euler and SSP-RK2 programs took this file from 72 s to 54 s
-    in one process with a cold compilation cache, 2026-12-21)."""
+    The default run compiles one program per scheme with jaxsph's options, every integrator
+    once across the schemes (:data:`DEFAULT_RUN`: ``wb`` SSP-RK2, ``hydrostatic`` and ``fv``
+    SSP-RK3, the program that fuses most, ``hydrodynamic`` Euler), and ``hydrostatic``'s SSP-RK3
+    (where it once missed) with XLA's default options too; ``--full`` compiles every integrator
+    with both option sets for every scheme (until 2026-12-21 the default run compiled SSP-RK3
+    with both option sets for every scheme and Euler and SSP-RK2 for ``wb``: 84 s of the default
+    tier's worker time in this file)."""
     problems = lakes(scheme, jitter)
     misses = []
     full = request.config.getoption("--full")

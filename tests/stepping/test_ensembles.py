@@ -1,4 +1,8 @@
-"""Ensembles: one compiled run over many members, equal to the members' own runs."""
+"""Ensembles: one compiled run over many members, equal to the members' own runs.
+
+The finite-difference check of the gradient through the shared CFL step runs with ``--full``
+(by default the gradient through it is checked against the 1-device gradient, on two host
+devices)."""
 
 import os
 import subprocess
@@ -14,7 +18,7 @@ import jaxsph
 from jaxsph import JaxsphError, State
 from jaxsph.stepping import ensembles
 from jaxsph import stepping as solver
-from conftest import compile_events
+from conftest import FULL, compile_events
 
 STEPS = 40
 
@@ -144,6 +148,7 @@ def test_host_devices_refuses_a_running_backend_with_another_count():
         jaxsph.host_devices(have + 1)
 
 
+@FULL
 def test_gradients_flow_through_the_shared_cfl_step():
     """The shared step is a differentiable minimum: the ensemble's gradient matches central
     differences of its loss (a moving bump, bed directions on the bump where beds do not tie)."""

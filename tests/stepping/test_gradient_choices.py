@@ -9,6 +9,12 @@ avoid pairs whose beds tie (``Z_L = Z_R`` up to the finite-difference step: the 
 Finite differences use steps of 1e-7 (1e-6 m for the kernel width) on a misfit to a target
 near the run's end state; their own error (truncation and round-off) is then below 1e-8
 relative.
+
+The default run checks one case: the moving wet case with the CFL step (topography, kernel width
+and initial state through the differentiated step; the fixed step's gradients are checked
+against finite differences in test_gradients.py), and the documented kink at Thacker's centre;
+``--full`` runs all three cases with both step choices (Manning ``n``, the dry banks and the dry
+front: each case compiles its own loss and gradient, about 20 s).
 """
 
 import jax
@@ -17,6 +23,7 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import FULL
 
 STEPS = 60
 TOL = 1e-6
@@ -58,7 +65,9 @@ def ritter_manning():
 CASES = {"wet-bump": wet_bump, "thacker": thacker, "ritter-manning": ritter_manning}
 
 
-@pytest.fixture(scope="module", params=[(c, s) for c in CASES for s in ("fixed", "cfl")],
+@pytest.fixture(scope="module",
+                params=[pytest.param((c, s), marks=() if (c, s) == ("wet-bump", "cfl") else FULL)
+                        for c in CASES for s in ("fixed", "cfl")],
                 ids=lambda v: f"{v[0]}-{v[1]}")
 def case(request):
     name, step_choice = request.param

@@ -8,6 +8,10 @@ switches sides with the sign of a perturbation, and the rollout has one-sided de
 
 Finite differences: step 1e-7 (topography, metres) and 1e-6 (kernel width, metres); their own
 error is below 1e-7 relative here, an order below the 1e-6 acceptance bound.
+
+The default run checks ``wb`` (the fixed step; checkpointed: the CFL step, 2 levels) and the
+dry dam break; ``--full`` adds ``hydrodynamic`` (its gradient programs take about 20 s to
+compile) and the checkpointed fixed step (2 and 3 levels).
 """
 
 import jax
@@ -16,13 +20,13 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import require_full
+from conftest import FULL, require_full
 from jaxsph.model import Frozen
 
 N, STEPS, DT = 100, 200, 0.01
 
 
-@pytest.fixture(scope="module", params=["wb", "hydrodynamic"])
+@pytest.fixture(scope="module", params=["wb", pytest.param("hydrodynamic", marks=FULL)])
 def problem(request):
     """``hydrodynamic``: every pair of this start is fully hydrodynamic (``Fr^2 <= 0.34``), so the
     derivatives run through the Newton reconstruction (implicit-function step)."""
@@ -67,9 +71,10 @@ def test_gradient_wrt_topography(problem):
     assert np.linalg.norm(fd - g) <= 1e-6 * np.linalg.norm(fd)
 
 
-@pytest.mark.parametrize("dt", [DT, None], ids=["fixed", "cfl"])
+@pytest.mark.parametrize("dt", [pytest.param(DT, marks=FULL), None], ids=["fixed", "cfl"])
 def test_checkpointed_rollout_gives_the_same_values_and_gradients(problem, dt, request):
-    """Nested checkpointing (2 levels; 3 too for wb with a fixed step) recomputes the same steps in the same order: the
+    """Nested checkpointing (2 levels; 3 too for wb with a fixed step, which runs with ``--full``
+    as does hydrodynamic; the default run checks wb with the CFL step) recomputes the same steps in the same order: the
     loss is bitwise equal, the topography gradient equal to 1e-12 of its largest entry and the
     kernel-width gradient to 1e-12 of the sum of the magnitudes of its contributions (a sum over
     every pair weight of every step, with cancellation: for this case about 1e5 times larger

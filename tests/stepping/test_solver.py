@@ -1,4 +1,9 @@
-"""Time stepping, forward runs and input checking."""
+"""Time stepping, forward runs and input checking.
+
+With ``--full`` only: chunking on a jittered dam break (the steady stop's chunking runs by
+default), ``vmap`` of a whole rollout (the ensembles, a ``vmap`` of rollouts, are checked against
+single rollouts by default in test_ensembles.py) and the largest CFL number of a rollout (checked
+by default there too, and a fixed step above the limit in test_status.py)."""
 
 import jax
 import jax.numpy as jnp
@@ -6,10 +11,11 @@ import numpy as np
 import pytest
 
 import jaxsph
-from conftest import EPS
+from conftest import EPS, FULL
 from jaxsph.stepping import integrate
 
 
+@FULL
 def test_chunking_does_not_change_results():
     p = jaxsph.setup("dam-ritter", 80, jitter=0.2)
     a = integrate(p.model, p.state0, p.params, 6.0, chunk_steps=7)
@@ -127,6 +133,7 @@ def test_blow_up_is_reported_not_returned():
         jaxsph.run(p, dt=5.0, t_final=500.0)
 
 
+@FULL
 def test_rollout_is_vmappable_over_topography():
     """``jax.vmap`` of a whole fixed-step rollout over a batch of topographies: each member
     equals its own single rollout to round-off (bit for bit, measured); the lake stays at rest
@@ -150,6 +157,7 @@ def test_rollout_is_vmappable_over_topography():
     assert np.max(np.abs(np.asarray(batch.q[1]))) > 1e-3 * q_scale
 
 
+@FULL
 def test_rollout_reports_the_largest_cfl_number():
     p = jaxsph.setup("dam-stoker", 80)
     assert float(p.rollout(50, cfl=0.7).max_courant) <= 0.7 * (1 + 1e-12)

@@ -1,5 +1,9 @@
 """The size of XLA's CPU thread pool: chosen per problem size; the command line sets it (``NPROC``)
-for its own process before JAX starts, and leaves a running backend's pool as it is."""
+for its own process before JAX starts, and leaves a running backend's pool as it is.
+
+Each command-line test starts a fresh interpreter (JAX's start-up, a few seconds); the default
+run starts the pool with two threads asked for, ``--full`` also with ``auto`` and through the
+command's own arguments."""
 
 import json
 import os
@@ -8,6 +12,8 @@ import sys
 import textwrap
 
 import pytest
+
+from conftest import FULL
 
 from jaxsph import JaxsphError
 from jaxsph.schemes import wb_kernel as native
@@ -110,7 +116,7 @@ needs_proc = pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="re
 
 
 @needs_proc
-@pytest.mark.parametrize("option, expected", [("auto", 1), ("2", 2)])
+@pytest.mark.parametrize("option, expected", [pytest.param("auto", 1, marks=FULL), ("2", 2)])
 def test_the_command_line_sizes_the_pool_for_its_problem(option, expected):
     """``--threads`` is ``NPROC`` in the command's own process, set before JAX starts there."""
     done = _pool_threads_after(f"""
@@ -123,6 +129,7 @@ def test_the_command_line_sizes_the_pool_for_its_problem(option, expected):
 
 
 @needs_proc
+@FULL
 def test_the_jaxsph_command_sets_nproc_for_itself_only():
     """``jaxsph run --threads 1`` as a program (its arguments from the command line) in an
     environment without ``NPROC``: the process sets ``NPROC`` for itself and XLA starts there

@@ -1,15 +1,47 @@
 """The accuracy-cost study (``jaxsph study accuracy-cost``): its files, their columns, and that
-the errors it measures fall under refinement."""
+the errors it measures fall under refinement.
+
+The quick study (two scenes, two schemes, two orders, two sizes) runs with ``--full``; the
+default run writes the files of a one-method study through the same command."""
 
 import csv
 
 import pytest
 
 import jaxsph
+from conftest import FULL
 from jaxsph import cli
 from jaxsph.studies.accuracy_cost import COLUMNS, Method, plan
 
 
+def test_a_one_method_study_writes_runs_orders_and_figure(tmp_path, capsys):
+    """naive, first order, dam-stoker at N = 50 and 100: the files, their columns, and the error
+    falling with N."""
+    out = tmp_path / "ac"
+    assert cli.main(["study", "accuracy-cost", "--quick", "--out", str(out), "--quiet", "--repeats", "2",
+                     "--scenes", "dam-stoker", "--schemes", "naive", "--orders", "1",
+                     "--sizes", "50,100"]) == 0
+    printed = capsys.readouterr().out
+    assert "Observed orders" in printed and "(L1 error of h, warm wall time)" in printed
+    with open(out / "runs.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert tuple(rows[0]) == COLUMNS
+    assert sorted((r["scene"], r["scheme"], r["order"], r["n"]) for r in rows) == [
+        ("dam-stoker", "naive", "1", "100"), ("dam-stoker", "naive", "1", "50")]
+    for r in rows:
+        for key in ("l1_h", "linf_h", "l1_q", "linf_q", "compile_s", "wall_s", "updates_per_s"):
+            assert float(r[key]) > 0, (key, r)
+        assert float(r["wall_min_s"]) <= float(r["wall_s"]) <= float(r["wall_max_s"])
+        assert int(r["steps"]) > 0 and int(r["repeats"]) == 2
+        assert float(r["cost_vs_naive"]) == 1.0
+    coarse, fine = sorted(rows, key=lambda r: int(r["n"]))
+    assert float(fine["l1_h"]) < float(coarse["l1_h"])
+    table = (out / "orders.md").read_text()
+    assert table.count("| dam-stoker |") == 1 and "observed order" in table
+    assert (out / "work-precision.png").stat().st_size > 10_000
+
+
+@FULL  # two scenes x two schemes x two orders x two sizes (the default run: one method above)
 def test_quick_study_writes_runs_orders_and_figure(tmp_path, capsys):
     out = tmp_path / "ac"
     assert cli.main(["study", "accuracy-cost", "--quick", "--out", str(out), "--quiet", "--repeats", "2"]) == 0

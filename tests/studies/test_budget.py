@@ -9,11 +9,12 @@ Tolerance: the relative imbalance (in units of the largest volume of the budget)
 import pytest
 
 import jaxsph
-from conftest import EPS, compile_events
+from conftest import EPS, FULL, compile_events
 
 
 
-@pytest.mark.parametrize("options", [dict(order=2), dict(order=1, block=20)], ids=["order2", "order1-blocks"])
+@pytest.mark.parametrize("options", [dict(order=2), pytest.param(dict(order=1, block=20), marks=FULL)],
+                         ids=["order2", "order1-blocks"])  # blocks: --full
 def test_budget_closes_through_open_boundaries(options):
     """bump-subcritical fills from its inflow towards the steady state: water crosses both
     ends, and the pair sums that carry it are those of the run (at order 2 on the

@@ -1,6 +1,7 @@
 """``jaxsph.calibrate`` and ``jaxsph.ensemble``: twin experiments that recover known parameters,
 bounds, the initial state following the candidate bed, batched rollouts (one compiled program
-per problem, fits and start), bad input.
+per problem, fits and start), bad input. The default run fits the bump of the twin experiment;
+``--full`` adds the parametric bump, Manning's n from gauges and the kernel width.
 """
 
 
@@ -44,6 +45,7 @@ def test_twin_experiment_recovers_the_bump_from_a_flat_bed(bump_twin):
     np.testing.assert_array_equal(np.asarray(fit.state0.h), np.maximum(2.0 - z, 0.0))
 
 
+@FULL  # a second fit of the bump (the default run: the twin experiment above)
 def test_parametric_bump_and_smoothness_penalty(bump_twin):
     p, observed, start, dt, z_true = bump_twin
     loss, layout, values, _ = make_loss(p, [jaxsph.Bump(initial=(0.2, 10.0, 2.0))], [observed], dt=dt,
@@ -56,6 +58,7 @@ def test_parametric_bump_and_smoothness_penalty(bump_twin):
     assert float(smooth(jnp.asarray(flat))) == pytest.approx(expected, rel=1e-12)
 
 
+@FULL  # a second kind of fit (the default run: the twin experiment)
 def test_manning_coefficient_from_gauges():
     p = jaxsph.setup("dam-stoker-manning", 60)
     times = np.arange(0.5, 6.01, 0.5)
@@ -73,6 +76,7 @@ def test_manning_coefficient_from_gauges():
     assert fit.loss <= 1e-4 * fit.start_loss
 
 
+@FULL  # a third kind of fit; boxes and starts: the input checks below
 def test_kernel_width_stays_admissible():
     p = jaxsph.setup("dam-stoker", 60, max_ratio=1.6)
     h_exact, _ = p.scene.exact(p.x, np.asarray(p.params.topography), 2.0)

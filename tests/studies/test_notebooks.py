@@ -1,7 +1,9 @@
 """Execute the example notebooks top to bottom, at a small size, without Jupyter.
 
 The code cells of each notebook run in order in one fresh namespace (as a kernel would run
-them); the test then checks the values the notebook leaves behind.
+them); the test then checks the values the notebook leaves behind. The executed notebooks run
+with ``--full`` (their claims are checked by the tests of each part in the default run); the
+default run checks that each is saved clean.
 """
 
 import json
@@ -56,6 +58,7 @@ def test_notebook_is_saved_clean(name):
             assert not any(line.lstrip().startswith(("%", "!")) for line in cell["source"])
 
 
+@FULL  # 20 s of compiling; dam, lakes, bump and own scene: tests/scenes, tests/schemes by default
 def test_quickstart(monkeypatch):
     ns = execute("quickstart.ipynb", monkeypatch)
     assert ns["N"] == 60

@@ -1,7 +1,8 @@
 """Stability study: the quick sweep through the CLI writes the table, and its checks can fail.
 
 The quick sweep runs every case of :data:`jaxsph.studies.stability.CASES` once or twice at a small size
-(about a minute on 2 cores); the default-size study is run by hand (README, "Stability study").
+(about a minute on 2 cores) and runs with ``--full``; the default run writes the files of a
+one-case study instead. The default-size study is run by hand (README, "Stability study").
 """
 
 import csv
@@ -10,11 +11,13 @@ import numpy as np
 import pytest
 
 import jaxsph
+from conftest import FULL
 from jaxsph.studies import stability, stability_cases
 from jaxsph.cli import main
 from jaxsph.studies.stability import COLUMNS, DRY_DAM, Case, narrowest_ratio, run_case
 
 
+@FULL  # every case, scheme and integrator (the default run: the one-case study below)
 def test_quick_study_writes_the_table(tmp_path, capsys):
     code = main(["study", "stability", "--quick", "--out", str(tmp_path), "--quiet"])
     out = capsys.readouterr().out
@@ -37,6 +40,23 @@ def test_quick_study_writes_the_table(tmp_path, capsys):
             assert r["finite"] == "True" and float(r["min_h"]) >= 0
     assert (tmp_path / "stability.md").read_text().count("\n|") == len(rows) + 2  # header, rule, rows
     assert "runs passed" in out
+
+
+def test_a_one_case_study_writes_the_table(tmp_path):
+    """The study's own path (plan, runs, files) on one small case, wb and Euler: the case of
+    the rest check below, so its program is compiled once in this file."""
+    lake = Case("lake", "lake-emerged", 40, 40, steps=300, checks=("mass", "rest"))
+    rows = stability.stability_study(quick=True, schemes=["wb"], integrators=["euler"],
+                                     progress=False, cases=(lake,))
+    assert [(r.case, r.scheme, r.integrator) for r in rows] == [("lake", "wb", "euler")]
+    assert rows[0].passed and rows[0].rest_drift == 0.0
+    csv_path, md_path = stability.write_stability(rows, tmp_path)
+    with open(csv_path, newline="") as fh:
+        table = list(csv.reader(fh))
+    assert tuple(table[0]) == COLUMNS and len(table) == 2
+    row = dict(zip(table[0], table[1]))
+    assert row["case"] == "lake" and row["passed"] == "True" and int(row["steps"]) > 0
+    assert md_path.read_text().count("\n|") == len(rows) + 2  # header, rule, rows
 
 
 def test_a_step_far_above_the_cfl_limit_is_reported_not_raised():
