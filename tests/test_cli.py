@@ -14,6 +14,7 @@ import jaxsph
 from jaxsph._cache import cache_dir, use_compilation_cache
 from jaxsph.cli import main
 from jaxsph.schemes import wb_kernel
+from conftest import FULL
 
 #: variables that choose a compilation cache folder, left out of the subprocesses' environment
 CACHE_VARIABLES = ("JAXSPH_CACHE_DIR", "XDG_CACHE_HOME", "JAX_COMPILATION_CACHE_DIR",
@@ -63,6 +64,7 @@ def test_run_steady_scene_with_options(tmp_path, capsys):
     assert np.load(out)["h"].shape == (60,)
 
 
+@FULL  # --weights is read like the other options; fvpm runs are tested in tests/space
 def test_run_with_fvpm_weights(tmp_path, capsys):
     out = tmp_path / "fvpm.npz"
     code = main(["run", "dam-stoker", "--particles", "60", "--jitter", "0.3", "--weights", "fvpm",

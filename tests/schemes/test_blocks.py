@@ -101,6 +101,7 @@ def test_blocked_lake_at_rest_is_exact(scene, jitter):
     assert float(jnp.max(jnp.abs(dh))) == 0.0 and float(jnp.max(jnp.abs(dq))) == 0.0
 
 
+@FULL  # the blocked tendency, gradient and vmap stay in the quick tier
 def test_blocked_rollout_agrees_with_the_whole_sets():
     """20 Euler steps with the CFL step on Thacker's bowl (jittered): the same states and times
     to round-off (8 eps times the largest value). Euler only: a blocked SSP-RK3 rollout took 30 s

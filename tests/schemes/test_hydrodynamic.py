@@ -185,7 +185,8 @@ def test_rule_switches_to_hydrostatic_only_near_the_critical_point():
     assert far.sum() > 40 and np.all(share[far] == 1)
 
 
-@pytest.mark.parametrize("scene", [pytest.param("dam-stoker", marks=FULL), "dam-ritter"])
+@FULL
+@pytest.mark.parametrize("scene", ["dam-stoker", "dam-ritter"])
 def test_dam_breaks_as_accurate_as_hydrostatic(scene):
     hydro = jaxsph.simulate(scene, 200, scheme="hydrodynamic")
     static = jaxsph.simulate(scene, 200, scheme="hydrostatic")

@@ -78,7 +78,7 @@ def test_hydrostatic_baselines_are_exact_too(scheme, jitter):
 
 @pytest.mark.parametrize("integrator, kernel", full_cases(
     [(i, k) for i in ("ssprk2", "ssprk3") for k in ("wendland-c4", "cubic-spline")],
-    [("ssprk2", "wendland-c4"), ("ssprk3", "cubic-spline")]))  # each once; the rest: --full
+    [("ssprk2", "wendland-c4")]))  # one RK method and one other kernel; the rest: --full
 def test_wb_exact_with_runge_kutta_and_other_kernels(integrator, kernel):
     p = jaxsph.setup("lake-emerged", N, scheme="wb", jitter=0.4, kernel=kernel, ratio=1.7)
     h, q, _ = run_steps(p, 500, integrator=integrator)

@@ -13,6 +13,7 @@ import pytest
 import jaxsph
 from jaxsph._compile import COMPILER_OPTIONS, jit
 from jaxsph._minmax import maximum, minimum
+from conftest import FULL
 
 jaxsph.enable_x64()
 
@@ -92,6 +93,7 @@ def test_jaxsph_jit_inside_grad_with_a_traced_closure():
                       rtol=0, atol=1e-15)
 
 
+@FULL
 def test_calibration_ensemble_is_differentiable_in_its_step():
     p = jaxsph.setup("bump-subcritical", 30)
     batch = np.array([[0.1, 10.0, 1.5], [0.12, 10.0, 1.5]])

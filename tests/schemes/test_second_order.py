@@ -42,7 +42,8 @@ def test_second_order_on_the_subcritical_bump(scheme, limiter, sizes):
     assert errors[1] < first / 5  # and far more accurate than first order at the same N
 
 
-@pytest.mark.parametrize("scheme, limiter", [("wb", "vanalbada"), pytest.param("hydrostatic", "minmod", marks=FULL)])
+@FULL  # second order on the quick tier: the subcritical bump (fv)
+@pytest.mark.parametrize("scheme, limiter", [("wb", "vanalbada"), ("hydrostatic", "minmod")])
 def test_second_order_on_the_smooth_simple_wave(scheme, limiter):
     observed, errors = order("simple-wave", scheme, limiter, (100, 200), integrator="ssprk3")
     assert observed >= 1.5, (observed, errors)

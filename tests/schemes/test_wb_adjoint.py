@@ -80,7 +80,10 @@ CASES = {"moving-bump": moving_bump, "thacker": thacker_later, "ritter-front": r
          "emerged-lake": emerged_lake, "wide-kernel": wide_kernel}
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=FULL) if n == "thacker" else n for n in CASES])
+# full tier: the quick tier checks the hand pass against jax.vjp in the property test
+# (tests/schemes/test_wb_implementations.py); these cases pay the plain reverse mode's compile
+@FULL
+@pytest.mark.parametrize("name", list(CASES))
 def test_hand_written_cotangents_equal_jax_vjp(name):
     p, state = CASES[name]()
     model = p.model
@@ -141,6 +144,7 @@ def test_forward_mode_through_wb_with_jax_rules():
         jax.jvp(final_mass(hand_p), (z0,), (direction,))
 
 
+@FULL
 def test_batched_members_each_get_their_own_cotangents():
     """Under ``vmap`` a wet member and one with dry banks share one branch of the backward pass
     (the shoreline one, since one member needs it): each gets the cotangents of its own state,

@@ -34,6 +34,7 @@ def member_states(problem, scales):
     return State(h, jnp.zeros_like(h))
 
 
+@FULL  # the shared CFL step and the 2-device split are checked in the quick tier
 def test_fixed_step_members_equal_their_own_rollouts(problem):
     states = member_states(problem, [0.8, 1.0, 1.3])
     out = problem.ensemble(STEPS, states, dt=1e-3)
@@ -62,6 +63,7 @@ def test_shared_cfl_step_is_the_smallest_members_step(problem):
     assert float(out.max_courant[1]) == pytest.approx(0.9, rel=1e-12)  # the deep member sets it
 
 
+@FULL
 def test_members_may_differ_in_parameters(problem):
     """Stacked parameters (one bed per member) against single rollouts with each."""
     beds = [problem.params.topography, problem.params.topography + 0.01 * jnp.sin(jnp.asarray(problem.x))]

@@ -140,6 +140,7 @@ def test_manning_coefficient(case):
     check(case, d, zeros_like(start), 1e-7)
 
 
+@FULL
 def test_the_tie_of_thacker_centre_is_a_kink():
     """The documented kink: Thacker's two centre particles have equal beds, so the pair datum
     ``min(Z_L, Z_R)`` switches sides with the sign of a bed perturbation and the loss has two

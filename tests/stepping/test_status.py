@@ -16,6 +16,7 @@ import pytest
 
 import jaxsph
 from jaxsph.stepping import status as st
+from conftest import FULL
 
 
 @pytest.fixture(scope="module")
@@ -42,6 +43,7 @@ def test_the_narrowest_admissible_kernel_runs_and_moves_water():
     assert np.abs(r.q).max() > 1e-5
 
 
+@FULL  # the narrow kernel is flagged on the host in the quick tier
 def test_a_narrow_kernel_under_jit_and_grad_is_flagged(stoker):
     narrow = stoker.params.kernel_width * 0.3
 
