@@ -79,8 +79,8 @@ def _settings(use_cache: bool = True) -> None:
     """The program's own global JAX settings: x64 (float64 runs need it) and, with
     ``use_cache``, JAX's persistent compilation cache in the per-user folder
     (:func:`jaxsph.use_compilation_cache`), unless the program that called ``main`` chose a
-    cache folder itself. The folder is also put in the environment, so that processes this
-    command starts (the stability study's workers) use it too."""
+    cache folder itself. The studies' worker processes take both settings from this process
+    (:func:`jaxsph.studies._workers.process_pool`)."""
     from .model import enable_x64
 
     enable_x64()
@@ -90,10 +90,7 @@ def _settings(use_cache: bool = True) -> None:
 
     if jax.config.jax_compilation_cache_dir is not None:
         return
-    folder = use_compilation_cache()
-    if folder is not None:
-        os.environ["JAX_COMPILATION_CACHE_DIR"] = str(folder)
-        os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    use_compilation_cache()
 
 
 THREADS_HELP = ("threads of XLA's CPU pool: a number, or auto (default: one thread for small problems, "

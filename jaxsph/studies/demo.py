@@ -4,19 +4,17 @@ solutions, what accuracy costs in time, and the demo that reproduces the poster'
 
 from __future__ import annotations
 
-import concurrent.futures
-import multiprocessing
 import os
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
 from .._errors import JaxsphError
 from ..api import Result, simulate
 from ..schemes import SCHEMES
 from . import plotting, tables
+from ._workers import process_pool
 from .accuracy_cost import Method, accuracy_cost_study, orders_markdown, pairs_table, write_accuracy_cost
 
 STEADY_SCENES = ("bump-subcritical", "bump-supercritical", "bump-transcritical", "bump-shock")
@@ -125,11 +123,7 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print, wor
     start = time.perf_counter()
     echo(f"jaxsph demo: N = {n} particles, writing to {out}/")
     if workers > 1:
-        context = multiprocessing.get_context("spawn")  # no fork of a process that runs XLA
-        settings = (bool(jax.config.jax_enable_x64), jax.config.jax_compilation_cache_dir,
-                    jax.config.jax_persistent_cache_min_compile_time_secs)
-        with concurrent.futures.ProcessPoolExecutor(1, mp_context=context, initializer=_worker_settings,
-                                                    initargs=settings) as pool:
+        with process_pool(1) as pool:
             poster = pool.submit(poster_experiments, out, n, False)  # one progress bar: this process's
             cost, cost_files = cost_experiment(out, n, progress)
             steady, lakes = poster.result()
@@ -149,14 +143,6 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print, wor
     echo(f"\nwrote {len(files)} files to {out}/: {', '.join(files)}")
     echo(f"demo finished in {time.perf_counter() - start:.1f} s")
     return {"steady": steady, "lakes": lakes, "cost": cost, "out": os.fspath(out)}
-
-
-def _worker_settings(x64: bool, cache_dir, min_compile_time) -> None:
-    """A spawned worker's JAX settings: the parent's x64 mode and compilation cache folder."""
-    jax.config.update("jax_enable_x64", x64)
-    if cache_dir:
-        jax.config.update("jax_compilation_cache_dir", cache_dir)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", min_compile_time)
 
 
 def _without_results(rows) -> list[dict]:

@@ -37,9 +37,7 @@ else a particle has no neighbour; the case takes ``kappa l = 1.1 x`` that gap, i
 
 from __future__ import annotations
 
-import concurrent.futures
 import math
-import multiprocessing
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,6 +56,7 @@ from ..scenes import get_scene
 from ..schemes import get_scheme
 from ..stepping.integrators import get_integrator
 from ..stepping.step import cfl_attempt, cfl_step, keep_if, step
+from ._workers import process_pool
 from . import tables
 from .stability_cases import (ALL_INTEGRATORS, ALL_SCHEMES, CASES, CHECKS, DRY_DAM, NOT_WET_DRY_BALANCED,
                               Case, narrowest_ratio)
@@ -299,10 +298,8 @@ def plan(quick: bool = False, schemes=None, integrators=None, cases=CASES) -> li
 
 
 def _run_job(job) -> "Row":
-    """One run in a worker process (a fresh interpreter: x64 as in the parent)."""
-    x64, index, quick, scheme, integrator = job
-    if x64:
-        jax.config.update("jax_enable_x64", True)
+    """One run in a worker process (:func:`jaxsph.studies._workers.process_pool`)."""
+    index, quick, scheme, integrator = job
     return run_case(CASES[index].sized(quick), scheme, integrator)
 
 
@@ -324,10 +321,8 @@ def stability_study(quick: bool = False, schemes=None, integrators=None, progres
     total_steps = 0
     if workers > 1 and cases is CASES and len(runs) > 1:
         index = {case.name: k for k, case in enumerate(CASES)}
-        x64 = bool(jax.config.read("jax_enable_x64"))
-        jobs = [(x64, index[case.name], quick, scheme, integrator) for case, scheme, integrator in runs]
-        context = multiprocessing.get_context("spawn")  # no fork of a process that runs XLA
-        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+        jobs = [(index[case.name], quick, scheme, integrator) for case, scheme, integrator in runs]
+        with process_pool(workers) as pool:
             for k, row in enumerate(pool.map(_run_job, jobs)):
                 total_steps += row.steps
                 rows.append(row)
