@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import platform
 import re
@@ -58,7 +57,8 @@ import sys
 import tempfile
 import time
 
-CHILD = "--child"
+from _child import main_or_child, run_child  # benchmarks/_child.py, beside this script
+
 #: environment variables that would give a row a persistent compilation cache or other XLA options
 CACHE_VARIABLES = ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
                    "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "XLA_FLAGS")
@@ -203,17 +203,8 @@ def measure(spec: dict, timeout: float) -> dict:
 def measure_once(spec: dict, timeout: float) -> dict:
     """Run :func:`child` in a fresh interpreter and return what it measured."""
     begin = time.perf_counter()
-    try:
-        done = subprocess.run([sys.executable, os.path.abspath(__file__), CHILD, json.dumps(spec)],
-                              capture_output=True, text=True, timeout=timeout,
-                              env=child_env(JAXSPH_CACHE_DIR="off"))
-    except subprocess.TimeoutExpired:
-        return dict(spec, error=f"timed out after {timeout:g} s")
-    wall = time.perf_counter() - begin
-    if done.returncode:
-        lines = done.stderr.strip().splitlines()
-        return dict(spec, error=lines[-1] if lines else f"exit status {done.returncode}")
-    return dict(json.loads(done.stdout.strip().splitlines()[-1]), wall_s=wall)
+    out = run_child(__file__, spec, env=child_env(JAXSPH_CACHE_DIR="off"), timeout=timeout)
+    return out if "error" in out else dict(out, wall_s=time.perf_counter() - begin)
 
 
 def grid(args) -> list:
@@ -404,7 +395,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == CHILD:
-        print(json.dumps(child(json.loads(sys.argv[2]))))
-    else:
-        sys.exit(main())
+    main_or_child(child, main)

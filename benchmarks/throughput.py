@@ -40,13 +40,11 @@ device's peak allocation.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
-import subprocess
-import sys
 
-CHILD = "--child"
+from _child import main_or_child, run_child  # benchmarks/_child.py, beside this script
+
 
 
 def scheme_value(name: str):
@@ -131,11 +129,7 @@ def child(spec: dict) -> dict:
 
 def measure(spec: dict) -> dict:
     """Run :func:`child` in a fresh interpreter and return what it measured."""
-    done = subprocess.run([sys.executable, __file__, CHILD, json.dumps(spec)], capture_output=True,
-                          text=True, env={k: v for k, v in os.environ.items() if k != "XLA_FLAGS"})
-    if done.returncode:
-        return dict(spec, error=done.stderr.strip().splitlines()[-1] if done.stderr.strip() else "failed")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return run_child(__file__, spec, env={k: v for k, v in os.environ.items() if k != "XLA_FLAGS"})
 
 
 def default_steps(n: int) -> int:
@@ -257,7 +251,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == CHILD:
-        print(json.dumps(child(json.loads(sys.argv[2]))))
-    else:
-        sys.exit(main())
+    main_or_child(child, main)
