@@ -106,15 +106,43 @@ class Problem:
     params: Params
     ratio: float
 
+    def __post_init__(self):
+        # the volumes at the problem's own kernel width, computed once on the host, so that
+        # ``w`` is a constant (not a traced value) inside a user's jit, grad, vmap or scan
+        width = self.params.kernel_width
+        volumes = None
+        if is_concrete(width):
+            with jax.ensure_compile_time_eval():
+                volumes = np.array(self.model.operator(width).volumes, dtype=np.float64)
+            volumes.setflags(write=False)
+        object.__setattr__(self, "_volumes", volumes)
+
     @property
     def x(self) -> np.ndarray:
+        """Positions of the interior particles (a NumPy array, constant under every transformation)."""
         return self.model.particles.x
 
     @property
     def w(self) -> np.ndarray:
         """Volumes of the particles under the model's weight family at the problem's kernel
-        width (Voronoi lengths for ``sph`` and ``fv``, ``int psi_i`` for ``fvpm``)."""
-        return np.asarray(self.model.operator(self.params.kernel_width).volumes, dtype=np.float64)
+        width ``params.kernel_width`` (Voronoi lengths for ``sph`` and ``fv``, ``int psi_i`` for
+        ``fvpm``): a read-only NumPy array computed once when the problem is built, so a loss may
+        use it inside ``jit``, ``grad``, ``vmap`` and ``lax.scan``. The volumes at another, possibly
+        traced, width are :meth:`volumes`."""
+        if self._volumes is None:
+            raise JaxsphError("Problem.w needs a concrete kernel width; use "
+                              "Problem.volumes(kernel_width) for a traced one")
+        return self._volumes
+
+    def volumes(self, kernel_width=None):
+        """The volumes at ``kernel_width`` (default: the problem's) as a JAX array: traceable and
+        differentiable in the width (``fvpm``'s ``int psi_i`` depend on it; ``sph`` and ``fv``
+        volumes do not)."""
+        width = self.params.kernel_width if kernel_width is None else kernel_width
+        if is_concrete(width):
+            self.model.check_width(width)
+        return self.model.weights.operator(self.model.neighbourhood, self.model.kernel, width,
+                                           self.model.dtype).volumes
 
     @property
     def dx(self) -> float:
