@@ -81,6 +81,35 @@ def pytest_collection_modifyitems(config, items):
         items[:] = [item for item in items if id(item) not in full]
 
 
+# A worker process that dies while running a test (a segmentation fault inside XLA's CPU compiler,
+# seen about once in four full runs on 2 cores, in a different test each time; README, Tests)
+# is replaced by pytest-xdist, which runs the rest of that test file, the
+# crashed test first, in the new worker. The first crash of a test is reported as a rerun (letter
+# "R", listed at the end of the run with the crash message) and its verdict is the rerun's; a
+# test that crashes its worker a second time fails. A failed assertion is never rerun.
+_CRASHED: dict[str, str] = {}
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_handlecrashitem(crashitem, report, sched):
+    if crashitem in _CRASHED or not hasattr(sched, "workqueue"):  # rerun only where xdist requeues it
+        return
+    _CRASHED[crashitem] = str(report.longrepr)
+    report.outcome = "rerun"
+
+
+def pytest_report_teststatus(report):
+    if report.outcome == "rerun":
+        return "rerun", "R", ("RERUN", {"yellow": True})
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _CRASHED:
+        terminalreporter.section("tests rerun after their worker crashed", sep="=", yellow=True)
+        for nodeid, why in _CRASHED.items():
+            terminalreporter.line(f"RERUN {nodeid}: {why}")
+
+
 def full_cases(cases, default):
     """``cases`` (tuples of parameters) as ``pytest.param``s, each outside ``default`` marked
     :data:`FULL`."""
