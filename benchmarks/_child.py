@@ -4,12 +4,18 @@ measurement as its last line of JSON.
 
     rows = [run_child(__file__, spec, env=...) for spec in specs]   # in the table
     main_or_child(child, main)                                       # at the script's end
+
+:func:`provenance` gives the lines that head a generated table: date, machine, load, versions,
+commit and command.
 """
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
+import platform
+import shlex
 import subprocess
 import sys
 
@@ -36,3 +42,36 @@ def main_or_child(child, main) -> None:
         print(json.dumps(child(json.loads(sys.argv[2]))))
     else:
         sys.exit(main())
+
+
+def provenance(script: str, argv) -> list[str]:
+    """Markdown list items saying where a table comes from: date, CPU and cores, load at start,
+    Python/JAX/jaxsph versions, the git commit of the jaxsph measured, and the command."""
+    import jax
+    import jaxlib
+
+    import jaxsph
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as file:
+            cpu = next((line.split(":", 1)[1].strip() for line in file if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    package = os.path.dirname(os.path.abspath(jaxsph.__file__))
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=package).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True, cwd=package).stdout.strip()
+        commit = f"git {commit}{' with uncommitted changes' if dirty else ''}" if commit else "not a git checkout"
+    except OSError:
+        commit = "git unknown"
+    name = os.path.relpath(os.path.abspath(script), os.path.dirname(package))
+    return [f"- date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
+            f"- machine: {cpu}, {os.cpu_count()} cores ({len(os.sched_getaffinity(0))} available), "
+            f"{platform.system()} {platform.release()}",
+            f"- load (1/5/15 min) at start: {' / '.join(f'{v:.2f}' for v in os.getloadavg())}",
+            f"- python {platform.python_version()}, jax {jax.__version__}, jaxlib {jaxlib.__version__}, "
+            f"jaxsph {jaxsph.__version__} from {package} ({commit})",
+            f"- command: `python {' '.join(shlex.quote(a) for a in [name, *argv])}`"]

@@ -47,9 +47,7 @@ The machine's load (``os.getloadavg``) is printed before and after: timings unde
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
-import platform
 import re
 import shlex
 import subprocess
@@ -57,7 +55,7 @@ import sys
 import tempfile
 import time
 
-from _child import main_or_child, run_child  # benchmarks/_child.py, beside this script
+from _child import main_or_child, provenance, run_child  # benchmarks/_child.py, beside this script
 
 #: environment variables that would give a row a persistent compilation cache or other XLA options
 CACHE_VARIABLES = ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
@@ -310,34 +308,8 @@ def cli_table(args) -> None:
 
 
 def header(args, argv) -> None:
-    import jax
-    import jaxlib
-
-    import jaxsph
-
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as file:
-            cpu = next((line.split(":", 1)[1].strip() for line in file if line.startswith("model name")), cpu)
-    except OSError:
-        pass
-    package = os.path.dirname(os.path.abspath(jaxsph.__file__))
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=package).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, cwd=package).stdout.strip()
-        commit = f"git {commit}{' with uncommitted changes' if dirty else ''}" if commit else "not a git checkout"
-    except OSError:
-        commit = "git unknown"
     print("# Compile times (benchmarks/compile.py)\n")
-    print(f"- date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}")
-    print(f"- machine: {cpu}, {os.cpu_count()} cores ({len(os.sched_getaffinity(0))} available), "
-          f"{platform.system()} {platform.release()}")
-    print(f"- load (1/5/15 min) at start: {' / '.join(f'{v:.2f}' for v in os.getloadavg())}")
-    print(f"- python {platform.python_version()}, jax {jax.__version__}, jaxlib {jaxlib.__version__}, "
-          f"jaxsph {jaxsph.__version__} from {package} ({commit})")
-    print(f"- command: `python {' '.join(shlex.quote(a) for a in ['benchmarks/compile.py', *argv])}`")
+    print("\n".join(provenance(__file__, argv)))
     print("- persistent compilation cache: off in every measured process (JAXSPH_CACHE_DIR=off, "
           "jax_compilation_cache_dir = None)", flush=True)
 
