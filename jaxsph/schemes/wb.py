@@ -89,21 +89,11 @@ def _xla_forward(g, h, q, Z, right_weighted, left_weighted):
     return k.dh, k.dq, k.rate
 
 
-def _xla_shoreline_forward(g, h, q, Z, right_weighted, left_weighted):
-    """:func:`_xla_forward` where some particle is known to be a film: the shoreline branch of
-    :func:`xla_tendency` alone (the values it takes there), without the ``lax.cond``."""
-    op = PairOperator(right_weighted, left_weighted, jnp.zeros(0, h.dtype))
-    f = fields(h, q, Z, g)
-    k = _wb_sums(True, g, hll, f, op, None, f.h <= FILM_DEPTH)
-    return k.dh, k.dq, k.rate
-
-
 def _kernel_forward(g, h, q, Z, right_weighted, left_weighted):
-    """The compiled kernel wherever no particle is a shoreline film, XLA's shoreline code
-    otherwise (XLA's whole code on platforms other than the CPU)."""
-    compiled = partial(wb_kernel.wb_tendency, g=g, fallback=partial(_xla_forward, g))
-    return jax.lax.cond(anywhere(h <= FILM_DEPTH), partial(_xla_shoreline_forward, g), compiled,
-                        h, q, Z, right_weighted, left_weighted)
+    """The compiled kernel wherever no particle is a shoreline film, XLA's code otherwise."""
+    xla = partial(_xla_forward, g)
+    compiled = partial(wb_kernel.wb_tendency, g=g, fallback=xla)
+    return jax.lax.cond(anywhere(h <= FILM_DEPTH), xla, compiled, h, q, Z, right_weighted, left_weighted)
 
 
 class _WbRow(NamedTuple):
