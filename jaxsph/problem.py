@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._compat import trace_state_clean
 from ._compile import jit
 from ._errors import JaxsphError
 from .model import Model, Params, State
@@ -109,13 +110,21 @@ class Problem:
     def __post_init__(self):
         # the volumes at the problem's own kernel width, computed once on the host, so that
         # ``w`` is a constant (not a traced value) inside a user's jit, grad, vmap or scan
-        width = self.params.kernel_width
-        volumes = None
-        if is_concrete(width):
-            with jax.ensure_compile_time_eval():
-                volumes = np.array(self.model.operator(width).volumes, dtype=np.float64)
+        object.__setattr__(self, "_volumes", None)
+        if trace_state_clean() and is_concrete(self.params.kernel_width):
+            self._host_volumes()
+
+    def _host_volumes(self) -> np.ndarray:
+        """The volumes at ``params.kernel_width`` as a read-only NumPy array, computed on the
+        first call outside every trace (the compiled ``Model.operator`` program) and kept."""
+        if self._volumes is None:
+            if not (trace_state_clean() and is_concrete(self.params.kernel_width)):
+                raise JaxsphError("Problem.w is computed outside jit/grad/vmap from a concrete "
+                                  "kernel width; inside a trace use Problem.volumes(kernel_width)")
+            volumes = np.array(self.model.operator(self.params.kernel_width).volumes, dtype=np.float64)
             volumes.setflags(write=False)
-        object.__setattr__(self, "_volumes", volumes)
+            object.__setattr__(self, "_volumes", volumes)
+        return self._volumes
 
     @property
     def x(self) -> np.ndarray:
@@ -129,10 +138,7 @@ class Problem:
         ``fvpm``): a read-only NumPy array computed once when the problem is built, so a loss may
         use it inside ``jit``, ``grad``, ``vmap`` and ``lax.scan``. The volumes at another, possibly
         traced, width are :meth:`volumes`."""
-        if self._volumes is None:
-            raise JaxsphError("Problem.w needs a concrete kernel width; use "
-                              "Problem.volumes(kernel_width) for a traced one")
-        return self._volumes
+        return self._host_volumes()
 
     def volumes(self, kernel_width=None):
         """The volumes at ``kernel_width`` (default: the problem's) as a JAX array: traceable and
