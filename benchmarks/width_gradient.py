@@ -58,7 +58,7 @@ def child(spec: dict) -> dict:
     rounds = [(timed(forward), timed(gradient)) for _ in range(spec["repeats"])]
     t_forward, t_gradient = (min(column) for column in zip(*rounds))
     slope = float(gradient(x).kernel_width)
-    return dict(spec, forward=t_forward, gradient=t_gradient, slope=slope,
+    return dict(spec, forward=t_forward, gradient=t_gradient, slope=slope, path=p.model.kernel_path.reason,
                 temp=None if temp is None else temp.temp_size_in_bytes,
                 peak=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
 
@@ -80,6 +80,7 @@ def main() -> int:
               "| rollout | forward s | gradient s | ratio | dloss/dl | temp MB | peak RSS GB |",
               "|---|---|---|---|---|---|---|"]
     print("\n".join(lines), flush=True)
+    paths = set()
     for rollout in LEVELS:
         spec = dict(particles=args.particles, steps=args.steps, dt=args.dt, repeats=args.repeats,
                     rollout=rollout)
@@ -92,6 +93,11 @@ def main() -> int:
                    f"{r['gradient'] / r['forward']:.2f} | {r['slope']:.6e} | {temp} | {r['peak'] / 1e9:.2f} |")
         print(row, flush=True)
         lines.append(row)
+        paths.add(r.get("path", "?"))
+    tail = ["", f"- forward tendency: {'; '.join(sorted(paths))}",
+            f"- load (1/5/15 min) at end: {' / '.join(f'{v:.2f}' for v in os.getloadavg())}"]
+    print("\n".join(tail))
+    lines += tail
     if args.write:
         with open(args.write, "w") as file:
             file.write("\n".join(lines) + "\n")
