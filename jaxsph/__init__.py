@@ -23,7 +23,7 @@ __version__ = "0.1.0"
 #: where each public name lives: ``{module: names}``
 _WHERE = {
     "._compile": ("COMPILER_OPTIONS",),
-    "._errors": ("JaxsphError",),
+    "._errors": ("JaxsphError", "JaxsphWarning"),
     ".api": ("Problem", "Result", "check_params", "check_state", "run", "setup", "simulate"),
     ".effects": ("EFFECTS", "Chezy", "DarcyWeisbach", "EffectFields", "Manning", "Rain", "Term"),
     ".model": ("Model", "Params", "State", "enable_x64", "make_model"),
@@ -78,7 +78,7 @@ __all__ = [
     "Snapshots", "Topography", "calibrate", "ensemble", "lake_at_rest",
     "ensemble_rollout", "host_devices", "stack_members", "threads_for",
     "Chezy", "DarcyWeisbach", "accuracy_cost_study", "EffectFields", "ExplicitRK", "FiniteVolumeParticles", "Inflow",
-    "JaxsphError", "Kernel", "KernelGradients", "Manning", "Model", "Outflow", "ParticleSet", "Params", "Periodic", "Problem", "Rain",
+    "JaxsphError", "JaxsphWarning", "Kernel", "KernelGradients", "Manning", "Model", "Outflow", "ParticleSet", "Params", "Periodic", "Problem", "Rain",
     "Result", "Rollout", "Scene", "State", "Status", "Term", "Transmissive", "Voronoi", "Wall", "WaterBudget",
     "check_params", "check_state", "enable_x64", "from_positions", "get_kernel", "get_scene", "get_scheme",
     "get_weights",

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._defaults import DEFAULT_CFL, DEFAULT_PARTICLES, DEFAULT_RATIO
-from ._errors import JaxsphError
+from ._errors import JaxsphError, real_number
 from .effects import initial_parameters
 from .model import Params, State, check_order, get_dtype, make_model
 from .problem import Problem, check_params, check_state
@@ -31,7 +31,7 @@ from .space.particles import ParticleSet, check_count, check_seed, jittered, lat
 from .space.reconstruction import DEFAULT_LIMITER
 from .space.weights import CORRECTIONS, FiniteVolumeParticles, KernelGradients, get_weights
 from .stepping import DEFAULT_MAX_STEPS, check_cfl, integrate, warm_up
-from .stepping.integrators import DEFAULT_INTEGRATOR, get_integrator
+from .stepping.integrators import get_integrator, resolve_integrator
 from .stepping.status import Status
 
 MAX_FRAMES = 100_000  # saved frames per run (save_every): far more than any plot or gauge needs
@@ -146,10 +146,8 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
         raise JaxsphError(f"unknown correction {correction!r}; choose one of: {', '.join(CORRECTIONS)}")
     if weights is not None:
         get_weights(weights)
-    ratio = float(ratio)
-    if not (math.isfinite(ratio) and ratio > 0):
-        raise JaxsphError(f"kernel ratio l/dx must be positive, got {ratio}")
-    max_ratio = ratio if max_ratio is None else float(max_ratio)
+    ratio = real_number(ratio, "kernel ratio l/dx", above=0)
+    max_ratio = ratio if max_ratio is None else real_number(max_ratio, "max_ratio", above=0)
     if max_ratio < ratio:
         raise JaxsphError(f"max_ratio ({max_ratio}) must be at least ratio ({ratio})")
     seed = check_seed(seed)
@@ -222,12 +220,14 @@ def _as_float(name: str, value) -> float:
         raise JaxsphError(f"{name} must be a number, got {value!r}") from None
 
 
-def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DEFAULT_CFL,
+def run(problem: Problem, *, integrator=None, t_final=None, cfl=DEFAULT_CFL,
         dt=None, steady_tol=None, save_every=None, progress=False, chunk_steps=2000,
         max_dt=None, max_steps=DEFAULT_MAX_STEPS) -> Result:
-    """Run a :class:`Problem` forward (see :func:`simulate`); ``max_dt`` defaults to the scene's."""
+    """Run a :class:`Problem` forward (see :func:`simulate`); ``max_dt`` defaults to the scene's,
+    ``integrator`` to Euler at first order and SSP-RK2 at second
+    (:func:`jaxsph.stepping.integrators.default_integrator`)."""
     scene = problem.scene
-    get_integrator(integrator)
+    integrator = resolve_integrator(integrator, problem.model.order)
     check_cfl(cfl)
     if t_final is None:
         t_final = scene.t_final
@@ -268,7 +268,7 @@ def run(problem: Problem, *, integrator=DEFAULT_INTEGRATOR, t_final=None, cfl=DE
 
 
 def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DEFAULT_SCHEME,
-             integrator=DEFAULT_INTEGRATOR, kernel=DEFAULT_KERNEL, ratio: float = DEFAULT_RATIO,
+             integrator=None, kernel=DEFAULT_KERNEL, ratio: float = DEFAULT_RATIO,
              jitter: float = 0.0, seed: int = 0, t_final: float | None = None,
              cfl: float = DEFAULT_CFL, dt: float | None = None, flux=DEFAULT_FLUX, correction="m1",
              steady_tol: float | None = None, save_every: float | None = None,
@@ -285,6 +285,9 @@ def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme
     the pair-weight family (see :func:`setup`). A run that would take more than ``max_steps``
     steps is refused (see :func:`jaxsph.stepping.driver.integrate`); ``Result.status`` holds what
     the run's status found (:mod:`jaxsph.stepping.status`). ``block``: see :func:`setup`.
+    ``integrator`` (default ``None``): Euler at first order, SSP-RK2 at second order; explicit
+    Euler at second order runs but warns (:class:`~jaxsph.JaxsphWarning`) that it is first order
+    in time.
     """
     problem = setup(scene, n_particles, scheme=scheme, kernel=kernel, ratio=ratio, jitter=jitter,
                     seed=seed, flux=flux, correction=correction, dtype=dtype, weights=weights,

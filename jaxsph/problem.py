@@ -26,6 +26,7 @@ from .scenes import Scene
 from .stepping import (Rollout, as_model_arrays, check_cfl, check_dt, check_max_dt, compiled_rollout,
                        is_concrete, rollout)
 from .stepping.ensembles import _members as _ensemble_members
+from .stepping.integrators import resolve_integrator
 from .stepping.ensembles import ensemble_rollout
 
 
@@ -190,8 +191,10 @@ class Problem:
 
     def _checked_step_options(self, options: dict) -> dict:
         """``cfl``, ``dt`` and ``max_dt`` of a rollout checked on the host; ``max_dt`` defaults
-        to the scene's."""
+        to the scene's, ``integrator`` to the model order's
+        (:func:`jaxsph.stepping.integrators.resolve_integrator`)."""
         options = dict(options)
+        options["integrator"] = resolve_integrator(options.get("integrator"), self.model.order)
         if "cfl" in options:
             check_cfl(options["cfl"])
         if options.get("dt") is not None and is_concrete(options["dt"]):

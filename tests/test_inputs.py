@@ -245,3 +245,22 @@ def test_rollout_refuses_a_state_of_another_shape_or_dtype(make, message):
         problem.rollout(1, state)
     with pytest.raises(JaxsphError, match=message):
         jaxsph.check_state(state, 40, jnp.float64)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: jaxsph.setup("dam-stoker", 40, max_ratio=float("nan")), "max_ratio must be finite"),
+    (lambda: jaxsph.setup("dam-stoker", 40, max_ratio="wide"), "max_ratio must be a number"),
+    (lambda: jaxsph.setup("dam-stoker", 40, ratio=float("inf")), "kernel ratio l/dx must be finite"),
+    (lambda: jaxsph.setup("dam-stoker", 40).rollout(2, dt="abc"), "time step must be positive and finite"),
+    (lambda: jaxsph.setup("dam-stoker", 40).rollout(2, dt=[0.1, 0.2]), "time step must be positive and finite"),
+])
+def test_numeric_settings_that_are_not_numbers_get_one_line(make, message):
+    """issue 33: these raised NumPy's ValueError from inside jaxsph (a traceback at the CLI)."""
+    with pytest.raises(JaxsphError, match=message):
+        make()
+
+
+def test_unsorted_particles_are_named_with_plain_numbers():
+    """issue 33: the message printed ``np.float64(1e+16)``."""
+    with pytest.raises(JaxsphError, match=r"x\[1\] = 1e\+16 >= x\[2\] = 3\.0$"):
+        ParticleSet(x=np.array([0.5, 1e16, 3.0]), w=np.ones(3), domain=(0.0, 3.0))

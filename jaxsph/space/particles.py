@@ -109,7 +109,8 @@ def check_positions(x, domain) -> np.ndarray:
     if np.any(steps <= 0):
         i = int(np.argmax(steps <= 0))
         raise JaxsphError(
-            f"particles must be sorted and distinct: x[{i}] = {x[i]!r} >= x[{i + 1}] = {x[i + 1]!r}"
+            f"particles must be sorted and distinct: x[{i}] = {float(x[i])!r} >= "
+            f"x[{i + 1}] = {float(x[i + 1])!r}"
         )
     if x[0] <= a or x[-1] >= b:
         raise JaxsphError(f"particles must lie strictly inside the domain ({a}, {b})")

@@ -35,12 +35,13 @@ grows, exactly in floating point, and at rest (``q = 0``) the discharge stays ex
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 
-from .._errors import JaxsphError
+from .._errors import JaxsphError, JaxsphWarning
 from ..model import State
 
 
@@ -159,7 +160,31 @@ ssprk3 = ExplicitRK("ssprk3", a=((1.0,), (0.25, 0.25)), b=(1.0 / 6.0, 1.0 / 6.0,
                     c=(0.0, 1.0, 0.5), shu_osher=(0.0, 0.75, 1.0 / 3.0))
 
 INTEGRATORS = {m.name: m for m in (euler, ssprk2, ssprk3)}
+#: the integrator of a first-order run when none is given
 DEFAULT_INTEGRATOR = "euler"
+#: the integrator of a second-order run when none is given: explicit Euler is first order in
+#: time, so a second-order reconstruction needs a second-order integrator to converge at second
+#: order (SSP-RK2 keeps the positivity of the Euler step under the same CFL condition)
+SECOND_ORDER_INTEGRATOR = "ssprk2"
+
+
+def default_integrator(order: int) -> str:
+    """The integrator a run of space order ``order`` gets when none is given."""
+    return DEFAULT_INTEGRATOR if order == 1 else SECOND_ORDER_INTEGRATOR
+
+
+def resolve_integrator(integrator, order: int) -> str:
+    """``integrator`` (a name or an :class:`ExplicitRK`) checked, or the default of ``order``
+    when ``None``. An explicit Euler integrator at second order warns (once per call site) that
+    the run is first order in time."""
+    if integrator is None:
+        return default_integrator(order)
+    method = get_integrator(integrator)
+    if order != 1 and method.name == "euler":
+        warnings.warn("explicit Euler with a second-order reconstruction is first order in time: "
+                      f"errors fall like dx, not dx^2; use integrator {SECOND_ORDER_INTEGRATOR!r} "
+                      "(the default at order 2) or ssprk3", JaxsphWarning, stacklevel=3)
+    return integrator
 
 
 def get_integrator(name) -> ExplicitRK:

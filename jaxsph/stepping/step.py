@@ -40,7 +40,11 @@ def check_cfl(cfl) -> float:
 
 def check_dt(dt) -> None:
     """``None`` (CFL steps) or a positive, finite fixed step in seconds."""
-    if dt is not None and not (math.isfinite(float(dt)) and float(dt) > 0):
+    if dt is None:
+        return
+    if isinstance(dt, (str, bytes, bool)) or jnp.ndim(dt) != 0:
+        raise JaxsphError(f"time step must be positive and finite (a number of seconds), got {dt!r}")
+    if not (math.isfinite(float(dt)) and float(dt) > 0):
         raise JaxsphError(f"time step must be positive and finite, got {dt}")
 
 

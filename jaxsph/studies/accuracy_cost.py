@@ -31,7 +31,7 @@ import numpy as np
 from .._errors import JaxsphError
 from .._progress import Progress
 from ..api import run, setup
-from ..stepping.integrators import get_integrator
+from ..stepping.integrators import default_integrator, get_integrator
 from ..model import check_order
 from ..space.reconstruction import get_limiter
 from ..scenes import get_scene
@@ -56,8 +56,12 @@ class Method:
 
     scheme: str
     order: int = 1
-    integrator: str = "euler"
+    integrator: str | None = None  # None: Euler at first order, SSP-RK2 at second
     limiter: str = "minmod"
+
+    def __post_init__(self):
+        if self.integrator is None:
+            object.__setattr__(self, "integrator", default_integrator(self.order))
 
     @property
     def label(self) -> str:

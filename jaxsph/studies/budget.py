@@ -33,7 +33,7 @@ from ..model import Frozen
 from ..problem import check_params, check_state
 from ..space.operators import PairOperator
 from ..stepping import as_model_arrays, check_cfl, check_dt, check_max_dt, check_steps, step
-from ..stepping.integrators import get_integrator
+from ..stepping.integrators import get_integrator, resolve_integrator
 
 
 class WaterBudget(NamedTuple):
@@ -108,10 +108,11 @@ def _budget_program(model, integrator, fixed_dt, state0, params, n_steps, dt, cf
     return jnp.sum(w * state0.h), jnp.sum(w * s.h), src, out, t
 
 
-def water_budget(problem, n_steps: int, *, integrator="euler", cfl=0.9, dt=None, max_dt=None) -> WaterBudget:
-    """Run ``n_steps`` steps of ``problem`` from its initial state and close its water budget."""
+def water_budget(problem, n_steps: int, *, integrator=None, cfl=0.9, dt=None, max_dt=None) -> WaterBudget:
+    """Run ``n_steps`` steps of ``problem`` from its initial state and close its water budget
+    (``integrator``: Euler at first order, SSP-RK2 at second when ``None``)."""
     model, params = problem.model, problem.params
-    method = get_integrator(integrator)
+    method = get_integrator(resolve_integrator(integrator, model.order))
     n_steps = check_steps(n_steps)
     if n_steps < 1:
         raise JaxsphError(f"number of steps must be at least 1, got {n_steps}")

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._compile import jit
-from .._errors import JaxsphError
+from .._errors import JaxsphError, real_number
 from .._progress import Progress
 from .._static import ByIdentity, is_hashable, static, unwrap
 from ..model import Model, Params, State
@@ -42,6 +42,7 @@ from ..problem import Problem
 from ..scenes import Scene
 from ..stepping import (as_model_arrays, check_checkpoint, check_dt, ensemble_rollout, is_concrete,
                         rollout)
+from ..stepping.integrators import resolve_integrator
 from .fits import (Bump, EffectCoefficient, InitialDepth, KernelWidth, LakeAtRest, Layout, Topography,
                    bump_profile, candidate, lake_at_rest, make_layout, named_values, split_values,
                    width_range)
@@ -110,10 +111,12 @@ def fixed_step(problem, observations, cfl: float, initial_state: State, params: 
     return common / math.ceil(common / dt_cfl)
 
 
-def make_loss(problem, fits, observations, *, dt: float, initial=None, integrator="euler",
+def make_loss(problem, fits, observations, *, dt: float, initial=None, integrator=None,
               checkpoint=True):
     """The loss ``J(values)`` of :func:`calibrate` (physical values concatenated), its layout and
-    starting values, and the number of steps; pure and differentiable."""
+    starting values, and the number of steps; pure and differentiable. ``integrator``: the
+    model order's default when ``None`` (Euler at first order, SSP-RK2 at second)."""
+    integrator = resolve_integrator(integrator, problem.model.order)
     if not observations:
         raise JaxsphError("calibrate needs at least one observation")
     if dt is None:
@@ -151,7 +154,7 @@ def make_loss(problem, fits, observations, *, dt: float, initial=None, integrato
 
 def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int = 100,
               optimizer=None, learning_rate: float = 0.05, dt: float | None = None, cfl: float = 0.5,
-              initial: Callable | None = None, integrator: str = "euler", checkpoint=True,
+              initial: Callable | None = None, integrator: str | None = None, checkpoint=True,
               tol: float = 0.0, progress: bool = True) -> Calibration:
     """Fit ``fit`` (a list of :class:`Topography`, :class:`Bump`, :class:`KernelWidth`,
     :class:`EffectCoefficient`, :class:`InitialDepth`) to ``observations`` (:class:`FinalState`,
@@ -163,7 +166,8 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
     starting candidate; observation times must be whole numbers of it). ``initial``: a function
     ``(params, problem) -> State`` giving the start from the candidate parameters (e.g.
     ``lake_at_rest(2.0)``), default the problem's initial state. Stops early once the loss is
-    at most ``tol``. ``integrator`` and ``checkpoint`` go to the rollout (``checkpoint``: nested
+    at most ``tol``. ``integrator`` (default: Euler at first order, SSP-RK2 at second) and
+    ``checkpoint`` go to the rollout (``checkpoint``: nested
     levels, see :func:`jaxsph.stepping.nested_scan`; each observation interval is one
     checkpointed chunk). The status of each rollout is not raised inside the optimisation; a
     non-finite loss or gradient stops it with a :class:`~jaxsph.JaxsphError`.
@@ -174,6 +178,9 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
         raise JaxsphError("calibrate needs at least one quantity to fit")
     if not observations:
         raise JaxsphError("calibrate needs at least one observation")
+    if optimizer is None:  # the default optax.adam(learning_rate)
+        real_number(learning_rate, "learning_rate", above=0)
+    real_number(tol, "tol (the loss at which the fit stops)", at_least=0)
     layout, start = make_layout(problem, fit)
     check_times(observations)
     if dt is None:
@@ -223,8 +230,9 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
 
 
 def ensemble(problem, fit: Sequence, batch, n_steps: int, *, dt: float, initial: Callable | None = None,
-             integrator: str = "euler", save_every: int = 0):
-    """One fixed-step rollout per row of a batch of candidate values, all members in one program.
+             integrator: str | None = None, save_every: int = 0):
+    """One fixed-step rollout per row of a batch of candidate values, all members in one program
+    (``integrator``: the model order's default when ``None``).
 
     ``batch``: an array ``(members, size)`` of the fits' physical values concatenated (a member
     per row; e.g. ``[[height, centre, half_width], ...]`` for one :class:`Bump`). Every member
@@ -248,6 +256,7 @@ def ensemble(problem, fit: Sequence, batch, n_steps: int, *, dt: float, initial:
     state0, params = as_model_arrays(model, (problem.state0, problem.params))
     params, states = _candidates(_ProblemKey(model, static(problem.scene), problem.ratio), keys,
                                  layout.shapes, static(initial), arrays, state0, params, batch)
+    integrator = resolve_integrator(integrator, model.order)
     return ensemble_rollout(model, states, params, n_steps, integrator=integrator, dt=dt,
                             save_every=save_every, max_dt=problem.scene.max_dt)
 

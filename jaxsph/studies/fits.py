@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import JaxsphError
+from .._errors import JaxsphError, real_number
 from ..model import Params, State
 
 
@@ -32,6 +32,24 @@ def _edge_ghosts(problem, z):
     z_left, z_right = (jnp.asarray(v, problem.model.dtype) for v in problem.model.ghost_topography)
     z0 = problem.params.topography
     return (z_left + (z[0] - z0[0]), z_right + (z[-1] - z0[-1]))
+
+
+def _per_particle(values, problem, what: str) -> np.ndarray:
+    """``values`` (one number, or one per interior particle) as a float64 array of ``n`` values;
+    one :class:`JaxsphError` for another length, a complex or non-numeric value or NaN."""
+    n = problem.model.n
+    try:
+        array = np.asarray(values)
+        if np.iscomplexobj(array) or not np.issubdtype(array.dtype, np.number):
+            raise TypeError
+        array = array.astype(np.float64)
+    except (TypeError, ValueError):
+        raise JaxsphError(f"{what} must be real numbers, got {type(values).__name__}") from None
+    if array.ndim > 1 or array.size not in (1, n):
+        raise JaxsphError(f"{what} needs one value per particle ({n}), got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise JaxsphError(f"{what} contains NaN or infinite values")
+    return np.broadcast_to(array, (n,)).copy()
 
 
 @dataclass(frozen=True)
@@ -52,8 +70,9 @@ class Topography:
     name: str = "topography"
 
     def start(self, problem):
+        real_number(self.smoothness, "Topography(smoothness)", at_least=0)
         z = problem.params.topography if self.initial is None else self.initial
-        return np.broadcast_to(np.asarray(z, np.float64), (problem.model.n,)).copy()
+        return _per_particle(z, problem, "Topography(initial)")
 
     def bounds(self, problem):
         if self.lower is not None and self.lower < 0 and not problem.model.scheme.datum_free:
@@ -225,7 +244,7 @@ class InitialDepth:
 
     def start(self, problem):
         h = problem.state0.h if self.initial is None else self.initial
-        return np.broadcast_to(np.asarray(h, np.float64), (problem.model.n,)).copy()
+        return _per_particle(h, problem, "InitialDepth(initial)")
 
     def bounds(self, problem):
         return 0.0, None

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import JaxsphError
+from .._errors import JaxsphError, real_number
 
 QUANTITIES = ("H", "h", "q")
 
@@ -139,6 +139,9 @@ def observation_steps(observations, dt):
 
 def check_times(observations) -> np.ndarray:
     """All observation times, each positive and finite."""
+    for o in observations:
+        if np.size(o.times) == 0:
+            raise JaxsphError(f"{type(o).__name__} observes no times: give at least one")
     times = np.concatenate([np.atleast_1d(np.asarray(o.times, np.float64)) for o in observations])
     if np.any(~np.isfinite(times)) or np.any(times <= 0):
         raise JaxsphError(f"observation times must be positive and finite, got {times}")
@@ -149,6 +152,10 @@ def check_observations(problem, observations, steps) -> None:
     """Refuse observed values of the wrong shape (for the number of times each observes) or
     with NaN or infinite entries."""
     for obs, ks in zip(observations, steps):
+        name = type(obs).__name__
+        real_number(obs.weight, f"{name} weight", at_least=0)
+        if len(ks) == 0:
+            raise JaxsphError(f"{name} observes no times: give at least one")
         expected = obs.expected_shape(problem, len(ks))
         if tuple(np.shape(obs.values)) != expected:
             raise JaxsphError(f"{type(obs).__name__} values have shape {np.shape(obs.values)}, "

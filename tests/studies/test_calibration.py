@@ -145,6 +145,18 @@ def test_second_ensemble_compiles_nothing():
     (dict(observations=[jaxsph.FinalState(1.0, np.zeros(30))], dt=0.0), "time step"),
     (dict(observations=[jaxsph.Snapshots([1 / 3, 2 / 3], np.zeros((2, 30)))]), "common spacing"),
     (dict(observations=[jaxsph.FinalState(1.0, np.zeros(30))], dt=1e-7), "more than"),
+    # issue 33: each of these ran (or gave a traceback) before
+    (dict(observations=[jaxsph.FinalState(1.0, np.zeros(30), weight=-1.0)]), "weight must be at least 0"),
+    (dict(observations=[jaxsph.FinalState(1.0, np.zeros(30), weight=np.nan)]), "weight must be finite"),
+    (dict(learning_rate=np.inf), "learning_rate must be finite"),
+    (dict(learning_rate=-0.1), "learning_rate must be above 0"),
+    (dict(tol=np.nan), "tol .* must be finite"),
+    (dict(fit=[jaxsph.Topography(smoothness=-1.0)]), "smoothness.* must be at least 0"),
+    (dict(fit=[jaxsph.Topography(initial=np.zeros(7))]), r"one value per particle \(30\)"),
+    (dict(fit=[jaxsph.Topography(initial=np.zeros(30) + 1j)]), "must be real numbers"),
+    (dict(fit=[jaxsph.InitialDepth(initial="deep")]), "must be real numbers"),
+    (dict(observations=[jaxsph.Snapshots([], np.zeros((0, 30)))]), "observes no times"),
+    (dict(observations=[jaxsph.FinalState(1.0, np.zeros(30))], dt="abc"), "time step must be"),
 ])
 def test_bad_calibration_input_is_refused(bad, message):
     p = jaxsph.setup("dam-stoker", 30)
