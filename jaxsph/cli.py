@@ -40,7 +40,7 @@ def _listing() -> str:
     from .space.kernels import KERNELS
     from .space.reconstruction import LIMITERS
     from .space.weights import WEIGHTS
-    from .stepping.integrators import DEFAULT_INTEGRATOR, INTEGRATORS
+    from .stepping.integrators import DEFAULT_INTEGRATOR, INTEGRATORS, SECOND_ORDER_INTEGRATOR
 
     lines = [f"scenes:  {'':20s} {'kind':9s} {'effects':32s} description"]
     lines += [f"  {name:20s} {s.kind:9s} {describe(s.effects):32s} {s.description}"
@@ -52,7 +52,8 @@ def _listing() -> str:
     lines.append("weights:      " + ", ".join(WEIGHTS)
                  + "   (default: the scheme's on a lattice, fvpm for sph on other particle sets)")
     lines.append("kernels:      " + ", ".join(KERNELS) + f"   (default {DEFAULT_KERNEL})")
-    lines.append("integrators:  " + ", ".join(INTEGRATORS) + f"   (default {DEFAULT_INTEGRATOR})")
+    lines.append("integrators:  " + ", ".join(INTEGRATORS) + f"   (default {DEFAULT_INTEGRATOR}; "
+                 f"{SECOND_ORDER_INTEGRATOR} at --order 2)")
     lines.append("fluxes:       " + ", ".join(FLUXES) + f"   (default {DEFAULT_FLUX})")
 
     second = ", ".join(n for n, s in SCHEMES.items() if 2 in s.orders)
@@ -140,7 +141,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scene", help="a scene name (jaxsph list) or path/to/file.py:NAME")
     run.add_argument("--particles", type=int, default=DEFAULT_PARTICLES, help="interior particles N")
     run.add_argument("--scheme", default=DEFAULT_SCHEME)
-    run.add_argument("--integrator", default=None, help="time integrator (default: see jaxsph list)")
+    run.add_argument("--integrator", default=None, help="time integrator (default: euler at first order, "
+                                                            "ssprk2 at --order 2; see jaxsph list)")
     run.add_argument("--weights", default=None,
                      help="pair weights: sph, fv or fvpm (default: the scheme's on a lattice, "
                           "fvpm in place of sph on jittered particles)")
@@ -284,7 +286,9 @@ def _run(args) -> None:
 
     effects = describe(r.scene_spec.effects)
     order = "" if r.order == 1 else f", order 2 ({r.limiter})"
-    print(f"{r.scene}: scheme {r.scheme}{order}, weights {r.weights}, N = {r.n}, effects {effects}, t = {r.t:.6g} s, "
+    chosen = " (the default at this order)" if getattr(args, "default_integrator", False) else ""
+    print(f"{r.scene}: scheme {r.scheme}{order}, integrator {r.integrator}{chosen}, weights {r.weights}, "
+          f"N = {r.n}, effects {effects}, t = {r.t:.6g} s, "
           f"{r.steps} steps{f' (+{r.rejected} retried)' if r.rejected else ''}, {r.wall_time:.2f} s "
           f"(+{r.compile_time:.2f} s compile){status}")
     print(f"forward tendency: {r.kernel_path}")
@@ -395,11 +399,12 @@ def main(argv=None) -> int:
                 _settings(use_cache=False)
         elif args.command == "run":
             _settings()
-            from .stepping.integrators import DEFAULT_INTEGRATOR
+            from .stepping.integrators import resolve_integrator
             from .stepping.threads import blocked_forward
 
-            if args.integrator is None:
-                args.integrator = DEFAULT_INTEGRATOR
+            if args.integrator is None:  # said on the summary line
+                args.default_integrator = True
+            args.integrator = resolve_integrator(args.integrator, args.order)
             blocked = blocked_forward(args.particles, args.scheme, args.order, args.limiter, _block(args.block),
                                       args.flux)
             _choose_threads(args.threads, args.particles, blocked, args.scheme, args.order, args.flux)
@@ -431,5 +436,20 @@ def main(argv=None) -> int:
     return 0
 
 
+def console() -> None:
+    """The ``jaxsph`` command (and ``python -m jaxsph``): :func:`main`, then exit with its status.
+
+    After Ctrl-C (status 130) the process ends with ``os._exit`` once stdout and stderr are
+    flushed, skipping the interpreter's teardown: jaxlib's extension modules crashed there after an
+    interrupted run (a segmentation fault in nanobind's module cleanup, 3 of 6 tries), and there
+    is nothing left to tear down, since every output file is written whole or not at all."""
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

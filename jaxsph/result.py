@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import uuid
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,8 +94,26 @@ class Result:
         return positions, self.times, h, q
 
     def save_npz(self, path) -> None:
+        """Write the result to ``path`` (``.npz`` appended where missing, as ``np.savez`` does)
+        atomically: into a temporary file in the same folder, renamed onto ``path`` once complete,
+        so an interrupted write leaves either the old file or the new one, never a truncated one."""
+        path = os.fspath(path)
+        if not path.endswith(".npz"):
+            path += ".npz"
+        folder, name = os.path.split(os.path.abspath(path))
+        partial = os.path.join(folder, f".{name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.partial")
+        try:
+            with open(partial, "xb") as file:  # the umask's permissions, as np.savez gives
+                self._write_npz(file)
+            os.replace(partial, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(partial)
+            raise
+
+    def _write_npz(self, file) -> None:
         np.savez(
-            path, x=self.x, w=self.w, h=self.h, q=self.q, Z=self.Z, t=np.float64(self.t),
+            file, x=self.x, w=self.w, h=self.h, q=self.q, Z=self.Z, t=np.float64(self.t),
             steps=np.int64(self.steps), residual=np.float64(self.residual),
             times=self.times, history_h=self.history_h, history_q=self.history_q,
             scene=self.scene, scheme=self.scheme, integrator=self.integrator, kernel=self.kernel,

@@ -3,8 +3,10 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +96,39 @@ def test_run_second_order(tmp_path, capsys):
     assert int(data["order"]) == 2 and str(data["limiter"]) == "vanalbada"
     assert main(["run", "dam-stoker", "--scheme", "poster", "--order", "2", "--quiet"]) == 2
     assert "has no order 2" in capsys.readouterr().err
+
+
+def test_order_2_gets_ssprk2_and_euler_at_order_2_warns(capsys):
+    """issue 33: ``--order 2`` without ``--integrator`` ran explicit Euler (first order in time);
+    it now runs SSP-RK2 and says so; an explicit Euler at order 2 runs and warns."""
+    args = ["run", "simple-wave", "--particles", "40", "--order", "2", "--t-final", "0.2", "--quiet"]
+    assert main(args) == 0
+    assert "integrator ssprk2 (the default at this order)" in capsys.readouterr().out
+    with pytest.warns(jaxsph.JaxsphWarning, match="first order in time"):
+        assert main(args + ["--integrator", "euler"]) == 0
+    text = capsys.readouterr().out
+    assert "integrator euler," in text and "default" not in text.split("integrator euler")[1][:12]
+    p = jaxsph.setup("simple-wave", 40, order=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the defaults warn about nothing
+        assert jaxsph.run(p, t_final=0.2).integrator == "ssprk2"
+        assert jaxsph.run(jaxsph.setup("simple-wave", 40), t_final=0.2).integrator == "euler"
+    with pytest.warns(jaxsph.JaxsphWarning):
+        p.rollout(2, dt=0.01, integrator="euler")
+
+
+@FULL  # three second-order runs to the steady state (N up to 400)
+def test_order_2_from_the_command_line_converges_at_second_order(capsys):
+    """issue 33's acceptance: ``jaxsph run bump-subcritical --order 2 --particles N`` (no
+    integrator given) for N = 100, 200, 400: observed order of the L1 error at least 1.8 (it was
+    0.81 and 0.55 with the Euler default)."""
+    errors = []
+    for n in (100, 200, 400):
+        assert main(["run", "bump-subcritical", "--order", "2", "--particles", str(n), "--quiet"]) == 0
+        text = capsys.readouterr().out
+        errors.append(float(re.search(r"L1 error of h against the exact solution: (\S+)", text).group(1)))
+    orders = np.log2(np.asarray(errors[:-1]) / np.asarray(errors[1:]))
+    assert np.all(orders >= 1.8), (errors, orders)
 
 
 def test_list(capsys):
@@ -231,3 +266,70 @@ def test_an_unwritable_cache_folder_warns_and_runs(tmp_path):
     assert len(warnings) == 1 and warnings[0].startswith("jaxsph: warning: compilation cache off")
     assert "dam-stoker: scheme wb" in proc.stdout
     assert use_compilation_cache(blocker / "cache") is None  # the same, called from a program
+
+
+def test_an_interrupted_write_keeps_the_previous_file(tmp_path, monkeypatch):
+    """issue 33: ``np.savez`` wrote the target directly, so a kill during the write left a
+    truncated file. ``Result.save_npz`` writes a temporary file beside it and renames it: an
+    interruption midway leaves the previous result, loadable, and no temporary file."""
+    from jaxsph.result import Result
+
+    r = jaxsph.simulate("dam-stoker", 40, t_final=0.1)
+    target = tmp_path / "out.npz"
+    r.save_npz(target)
+    before = np.load(target)["h"].copy()
+    written = np.savez
+
+    def half_then_interrupt(file, **arrays):
+        written(file, **arrays)
+        file.seek(file.tell() // 2)
+        file.truncate()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(np, "savez", half_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        r.save_npz(target)
+    monkeypatch.undo()
+    assert np.array_equal(np.load(target)["h"], before)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.npz"]
+    r.save_npz(tmp_path / "plain")  # .npz appended, as np.savez does
+    assert (tmp_path / "plain.npz").is_file() and isinstance(r, Result)
+
+
+def test_sigint_during_a_long_run_leaves_the_previous_output(tmp_path):
+    """issue 33's acceptance: SIGINT during a long ``--save-every`` run ends with one line and
+    exit status 130, and leaves the output file as it was (complete and loadable)."""
+    import signal
+    import time
+
+    out = tmp_path / "run.npz"
+    first = run_cli("run", "dam-stoker", "--particles", "60", "--t-final", "0.5", "--out", str(out), "--quiet")
+    assert first.returncode == 0, first.stderr
+    before = np.load(out)["h"].copy()
+    proc = subprocess.Popen([sys.executable, "-m", "jaxsph", "run", "dam-stoker", "--particles", "4000",
+                             "--t-final", "1e4", "--save-every", "1", "--max-steps", "100000000",
+                             "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cli_env())
+    time.sleep(8)  # past start-up and compiling, inside the run
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert stderr.strip().splitlines()[-1] == "jaxsph: interrupted"
+    assert "Traceback" not in stderr
+    assert np.array_equal(np.load(out)["h"], before)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.npz"]
+
+
+def test_demo_refuses_a_file_as_its_folder_and_a_size_that_does_not_fit(tmp_path, capsys):
+    """issue 33: ``demo --out`` onto a file failed with ``[Errno 17]`` and exit 1; ``--particles
+    1000000000`` left an empty folder behind."""
+    taken = tmp_path / "taken"
+    taken.write_text("mine")
+    assert main(["demo", "--out", str(taken), "--quiet"]) == 2
+    assert "exists and is not one" in capsys.readouterr().err
+    assert taken.read_text() == "mine"
+    huge = tmp_path / "huge"
+    assert main(["demo", "--out", str(huge), "--particles", "1000000000", "--quiet"]) == 2
+    assert "memory" in capsys.readouterr().err
+    assert not huge.exists()

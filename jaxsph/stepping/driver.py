@@ -10,6 +10,7 @@ smallest depth met, for stability checks; it does not raise.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass
 from functools import partial
@@ -181,6 +182,31 @@ def warm_up(model: Model, state: State, params: Params, *, integrator="euler", d
 DEFAULT_MAX_STEPS = 10_000_000
 
 
+def _wait(value) -> None:
+    """``jax.block_until_ready(value)`` in a helper thread while this one waits on an event.
+
+    Ctrl-C then interrupts the event's wait (plain Python), never jaxlib's own wait for the
+    running program: a KeyboardInterrupt raised inside that wait left a callback behind that
+    crashed the process (a segmentation fault at exit) when the program finished. On an
+    interrupt the chunk is let finish, so that no program of the run is still running on XLA's
+    threads, and the KeyboardInterrupt goes on to the caller."""
+    finished = threading.Event()
+
+    def block():
+        try:
+            jax.block_until_ready(value)
+        finally:
+            finished.set()
+
+    helper = threading.Thread(target=block, name="jaxsph-wait", daemon=True)
+    helper.start()
+    try:
+        finished.wait()
+    except KeyboardInterrupt:
+        helper.join()
+        raise
+
+
 def check_t_final(t_final, dtype) -> float:
     """A positive, finite final time that the compiled loop can represent: XLA flushes
     subnormal numbers to zero, so a time below the smallest normal float is refused."""
@@ -253,6 +279,7 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
                                   "shorten the run")
             chunk = min(chunk_steps, max_steps - steps_before)
             loop = _call_advance(model, integrator, dt, params, loop, t_stop, tol, chunk, cfl, max_dt)
+            _wait(loop)
             _raise_for(loop, dt is not None)
             t_now = float(loop.t)
             if int(loop.steps) == steps_before and t_now < t_stop and not float(loop.residual) <= tol:

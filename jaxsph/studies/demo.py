@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from .._errors import JaxsphError
-from ..api import Result, simulate
+from .._defaults import DEFAULT_KERNEL, DEFAULT_RATIO
+from ..api import Result, check_memory, simulate
 from ..schemes import SCHEMES
 from . import plotting, tables
 from ._workers import process_pool
@@ -119,6 +120,12 @@ def demo(out="jaxsph-demo", n: int = 200, progress: bool = True, echo=print, wor
     if workers < 1:
         raise JaxsphError(f"workers must be at least 1, got {workers}")
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise JaxsphError(f"the demo writes a folder, and {out} exists and is not one; choose "
+                          "another out folder")
+    # the largest runs are N particles on the lattice with the default kernel: refused here,
+    # before the folder is made, when they would not fit in memory
+    check_memory(int(n), SCHEMES["wb"].weights, DEFAULT_KERNEL, DEFAULT_RATIO)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     echo(f"jaxsph demo: N = {n} particles, writing to {out}/")
