@@ -224,7 +224,7 @@ def run(problem: Problem, *, integrator=None, t_final=None, cfl=DEFAULT_CFL,
         dt=None, steady_tol=None, save_every=None, progress=False, chunk_steps=2000,
         max_dt=None, max_steps=DEFAULT_MAX_STEPS) -> Result:
     """Run a :class:`Problem` forward (see :func:`simulate`); ``max_dt`` defaults to the scene's,
-    ``integrator`` to Euler at first order and SSP-RK2 at second
+    ``integrator`` to Euler at first order and SSP-RK3 at second
     (:func:`jaxsph.stepping.integrators.default_integrator`)."""
     scene = problem.scene
     integrator = resolve_integrator(integrator, problem.model.order)
@@ -285,7 +285,7 @@ def simulate(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme
     the pair-weight family (see :func:`setup`). A run that would take more than ``max_steps``
     steps is refused (see :func:`jaxsph.stepping.driver.integrate`); ``Result.status`` holds what
     the run's status found (:mod:`jaxsph.stepping.status`). ``block``: see :func:`setup`.
-    ``integrator`` (default ``None``): Euler at first order, SSP-RK2 at second order; explicit
+    ``integrator`` (default ``None``): Euler at first order, SSP-RK3 at second order; explicit
     Euler at second order runs but warns (:class:`~jaxsph.JaxsphWarning`) that it is first order
     in time.
     """

@@ -142,7 +142,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--particles", type=int, default=DEFAULT_PARTICLES, help="interior particles N")
     run.add_argument("--scheme", default=DEFAULT_SCHEME)
     run.add_argument("--integrator", default=None, help="time integrator (default: euler at first order, "
-                                                            "ssprk2 at --order 2; see jaxsph list)")
+                                                            "ssprk3 at --order 2; see jaxsph list)")
     run.add_argument("--weights", default=None,
                      help="pair weights: sph, fv or fvpm (default: the scheme's on a lattice, "
                           "fvpm in place of sph on jittered particles)")

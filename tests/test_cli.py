@@ -98,12 +98,12 @@ def test_run_second_order(tmp_path, capsys):
     assert "has no order 2" in capsys.readouterr().err
 
 
-def test_order_2_gets_ssprk2_and_euler_at_order_2_warns(capsys):
+def test_order_2_gets_ssprk3_and_euler_at_order_2_warns(capsys):
     """issue 33: ``--order 2`` without ``--integrator`` ran explicit Euler (first order in time);
-    it now runs SSP-RK2 and says so; an explicit Euler at order 2 runs and warns."""
+    it now runs SSP-RK3 and says so; an explicit Euler at order 2 runs and warns."""
     args = ["run", "simple-wave", "--particles", "40", "--order", "2", "--t-final", "0.2", "--quiet"]
     assert main(args) == 0
-    assert "integrator ssprk2 (the default at this order)" in capsys.readouterr().out
+    assert "integrator ssprk3 (the default at this order)" in capsys.readouterr().out
     with pytest.warns(jaxsph.JaxsphWarning, match="first order in time"):
         assert main(args + ["--integrator", "euler"]) == 0
     text = capsys.readouterr().out
@@ -111,7 +111,7 @@ def test_order_2_gets_ssprk2_and_euler_at_order_2_warns(capsys):
     p = jaxsph.setup("simple-wave", 40, order=2)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the defaults warn about nothing
-        assert jaxsph.run(p, t_final=0.2).integrator == "ssprk2"
+        assert jaxsph.run(p, t_final=0.2).integrator == "ssprk3"
         assert jaxsph.run(jaxsph.setup("simple-wave", 40), t_final=0.2).integrator == "euler"
     with pytest.warns(jaxsph.JaxsphWarning):
         p.rollout(2, dt=0.01, integrator="euler")

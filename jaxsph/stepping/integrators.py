@@ -162,10 +162,13 @@ ssprk3 = ExplicitRK("ssprk3", a=((1.0,), (0.25, 0.25)), b=(1.0 / 6.0, 1.0 / 6.0,
 INTEGRATORS = {m.name: m for m in (euler, ssprk2, ssprk3)}
 #: the integrator of a first-order run when none is given
 DEFAULT_INTEGRATOR = "euler"
-#: the integrator of a second-order run when none is given: explicit Euler is first order in
-#: time, so a second-order reconstruction needs a second-order integrator to converge at second
-#: order (SSP-RK2 keeps the positivity of the Euler step under the same CFL condition)
-SECOND_ORDER_INTEGRATOR = "ssprk2"
+#: the integrator of a second-order run when none is given. Explicit Euler is first order in
+#: time, so a second-order reconstruction needs at least SSP-RK2 to converge at second order;
+#: SSP-RK3 is the default because SSP-RK2 leaves a slowly decaying mode in steady runs at CFL
+#: 0.9 (bump-subcritical at second order, N = 200: steady after 522 s of simulated time instead
+#: of 215 s; N = 400: not steady by 1000 s; the README's "Second order"). Both keep the
+#: positivity of the Euler step under the same CFL condition.
+SECOND_ORDER_INTEGRATOR = "ssprk3"
 
 
 def default_integrator(order: int) -> str:
@@ -183,7 +186,7 @@ def resolve_integrator(integrator, order: int) -> str:
     if order != 1 and method.name == "euler":
         warnings.warn("explicit Euler with a second-order reconstruction is first order in time: "
                       f"errors fall like dx, not dx^2; use integrator {SECOND_ORDER_INTEGRATOR!r} "
-                      "(the default at order 2) or ssprk3", JaxsphWarning, stacklevel=3)
+                      "(the default at order 2) or ssprk2", JaxsphWarning, stacklevel=3)
     return integrator
 
 

@@ -56,7 +56,7 @@ class Method:
 
     scheme: str
     order: int = 1
-    integrator: str | None = None  # None: Euler at first order, SSP-RK2 at second
+    integrator: str | None = None  # None: Euler at first order, SSP-RK3 at second
     limiter: str = "minmod"
 
     def __post_init__(self):

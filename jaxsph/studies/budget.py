@@ -110,7 +110,7 @@ def _budget_program(model, integrator, fixed_dt, state0, params, n_steps, dt, cf
 
 def water_budget(problem, n_steps: int, *, integrator=None, cfl=0.9, dt=None, max_dt=None) -> WaterBudget:
     """Run ``n_steps`` steps of ``problem`` from its initial state and close its water budget
-    (``integrator``: Euler at first order, SSP-RK2 at second when ``None``)."""
+    (``integrator``: Euler at first order, SSP-RK3 at second when ``None``)."""
     model, params = problem.model, problem.params
     method = get_integrator(resolve_integrator(integrator, model.order))
     n_steps = check_steps(n_steps)

@@ -115,7 +115,7 @@ def make_loss(problem, fits, observations, *, dt: float, initial=None, integrato
               checkpoint=True):
     """The loss ``J(values)`` of :func:`calibrate` (physical values concatenated), its layout and
     starting values, and the number of steps; pure and differentiable. ``integrator``: the
-    model order's default when ``None`` (Euler at first order, SSP-RK2 at second)."""
+    model order's default when ``None`` (Euler at first order, SSP-RK3 at second)."""
     integrator = resolve_integrator(integrator, problem.model.order)
     if not observations:
         raise JaxsphError("calibrate needs at least one observation")
@@ -166,7 +166,7 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
     starting candidate; observation times must be whole numbers of it). ``initial``: a function
     ``(params, problem) -> State`` giving the start from the candidate parameters (e.g.
     ``lake_at_rest(2.0)``), default the problem's initial state. Stops early once the loss is
-    at most ``tol``. ``integrator`` (default: Euler at first order, SSP-RK2 at second) and
+    at most ``tol``. ``integrator`` (default: Euler at first order, SSP-RK3 at second) and
     ``checkpoint`` go to the rollout (``checkpoint``: nested
     levels, see :func:`jaxsph.stepping.nested_scan`; each observation interval is one
     checkpointed chunk). The status of each rollout is not raised inside the optimisation; a
