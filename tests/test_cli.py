@@ -108,6 +108,8 @@ def test_order_2_gets_ssprk3_and_euler_at_order_2_warns(capsys):
         assert main(args + ["--integrator", "euler"]) == 0
     text = capsys.readouterr().out
     assert "integrator euler," in text and "default" not in text.split("integrator euler")[1][:12]
+    assert main(["run", "simple-wave", "--particles", "40", "--t-final", "0.2", "--quiet"]) == 0
+    assert "integrator euler (the default at this order)" in capsys.readouterr().out  # order 1
     p = jaxsph.setup("simple-wave", 40, order=2)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the defaults warn about nothing

@@ -258,8 +258,13 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
     stops = [t_final]
     if save_every:
         count = int(math.floor(t_final / float(save_every) + 1e-9))
-        stops = [k * float(save_every) for k in range(1, count + 1) if k * float(save_every) < t_final]
+        # k * save_every within round-off of t_final (3 * 0.3 = 0.8999999999999999) is t_final
+        stops = [k * float(save_every) for k in range(1, count + 1)
+                 if k * float(save_every) < t_final * (1 - 1e-9)]
         stops.append(t_final)
+    # each stop as the compiled loop holds it (in float32 many times round down, e.g. 0.01 or
+    # 0.9): the host compares the loop's time with these, not with the float64 values
+    stops = sorted({float(np.asarray(t, dtype)) for t in stops})
     chunk_steps = int(chunk_steps)
     if chunk_steps < 1:
         raise JaxsphError(f"chunk_steps must be at least 1, got {chunk_steps}")

@@ -171,9 +171,15 @@ DEFAULT_INTEGRATOR = "euler"
 SECOND_ORDER_INTEGRATOR = "ssprk3"
 
 
-def default_integrator(order: int) -> str:
+def _second_order(order) -> bool:
+    """Whether ``order`` means the second order (``2`` or ``"2"``, as the command line passes
+    it); any other value is checked, and refused if bad, where the model is built."""
+    return str(order).strip() == "2"
+
+
+def default_integrator(order) -> str:
     """The integrator a run of space order ``order`` gets when none is given."""
-    return DEFAULT_INTEGRATOR if order == 1 else SECOND_ORDER_INTEGRATOR
+    return SECOND_ORDER_INTEGRATOR if _second_order(order) else DEFAULT_INTEGRATOR
 
 
 def resolve_integrator(integrator, order: int) -> str:
@@ -183,7 +189,7 @@ def resolve_integrator(integrator, order: int) -> str:
     if integrator is None:
         return default_integrator(order)
     method = get_integrator(integrator)
-    if order != 1 and method.name == "euler":
+    if _second_order(order) and method.name == "euler":
         warnings.warn("explicit Euler with a second-order reconstruction is first order in time: "
                       f"errors fall like dx, not dx^2; use integrator {SECOND_ORDER_INTEGRATOR!r} "
                       "(the default at order 2) or ssprk2", JaxsphWarning, stacklevel=3)

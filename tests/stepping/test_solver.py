@@ -172,3 +172,14 @@ def test_integrate_refuses_empty_chunks_and_bad_steps():
         integrate(p.model, p.state0, p.params, 1.0, chunk_steps=0)
     with pytest.raises(jaxsph.JaxsphError, match="time step"):
         integrate(p.model, p.state0, p.params, 1.0, dt=-0.1)
+
+
+@pytest.mark.parametrize("t_final, save_every", [(0.01, None), (0.9, 0.3)])
+def test_float32_runs_reach_stop_times_that_round_down(t_final, save_every):
+    """issue 33: float32(0.01) and float32(0.9) are below the float64 values, so the host saw
+    the loop stop short of them and reported a stall; it now compares with the stop times as
+    the loop holds them."""
+    r = jaxsph.simulate("dam-stoker", 40, dtype="float32", t_final=t_final, save_every=save_every)
+    assert r.t == float(np.float32(t_final))
+    if save_every:
+        assert np.array_equal(r.times, np.asarray([0.0, 0.3, 0.6, 0.9], np.float32).astype(np.float64))
