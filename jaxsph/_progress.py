@@ -45,6 +45,15 @@ class Progress:
         self._drawn = True
 
     def close(self) -> None:
+        """End the bar's line (once), so that what follows, an error message included, starts on
+        a line of its own."""
         if self.enabled and self._drawn:
             self.stream.write("\n")
             self.stream.flush()
+            self._drawn = False
+
+    def __enter__(self) -> "Progress":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

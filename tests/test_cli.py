@@ -133,6 +133,14 @@ def test_order_2_from_the_command_line_converges_at_second_order(capsys):
     assert np.all(orders >= 1.8), (errors, orders)
 
 
+def test_an_error_mid_run_starts_on_its_own_line(capsys):
+    """issue 33: a mid-run error was printed on the progress bar's line."""
+    assert main(["run", "dam-stoker", "--particles", "40", "--max-steps", "5"]) == 2
+    err = capsys.readouterr().err
+    bar, message = err.rsplit("jaxsph: error: ", 1)
+    assert "[" in bar and bar.endswith("\n") and "more than max_steps = 5" in message
+
+
 def test_list(capsys):
     assert main(["list"]) == 0
     text = capsys.readouterr().out

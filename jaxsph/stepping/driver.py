@@ -272,36 +272,35 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
     loop = _start(model, state, params)
     _raise_for(loop, dt is not None)
     times, frames = [0.0], [State(np.asarray(state.h), np.asarray(state.q))]
-    bar = Progress(t_final, label=label, enabled=progress)
-    start = time.perf_counter()
-    done = False
-    for t_stop in stops:
-        while True:
-            steps_before = int(loop.steps)
-            if steps_before >= max_steps:
-                raise JaxsphError(f"the run took max_steps = {max_steps} steps and reached only "
-                                  f"t = {float(loop.t):.6g} of {t_final:.6g}; raise max_steps or "
-                                  "shorten the run")
-            chunk = min(chunk_steps, max_steps - steps_before)
-            loop = _call_advance(model, integrator, dt, params, loop, t_stop, tol, chunk, cfl, max_dt)
-            _wait(loop)
-            _raise_for(loop, dt is not None)
-            t_now = float(loop.t)
-            if int(loop.steps) == steps_before and t_now < t_stop and not float(loop.residual) <= tol:
-                raise JaxsphError(f"the run stalled at t = {t_now:.6g}: the steady-state residual is "
-                                  f"{float(loop.residual)} (not a number?)")
-            bar.update(t_now, int(loop.steps), float(loop.residual) if steady_tol else None)
-            if float(loop.residual) <= tol:
-                done = True
+    with Progress(t_final, label=label, enabled=progress) as bar:
+        start = time.perf_counter()
+        done = False
+        for t_stop in stops:
+            while True:
+                steps_before = int(loop.steps)
+                if steps_before >= max_steps:
+                    raise JaxsphError(f"the run took max_steps = {max_steps} steps and reached only "
+                                      f"t = {float(loop.t):.6g} of {t_final:.6g}; raise max_steps or "
+                                      "shorten the run")
+                chunk = min(chunk_steps, max_steps - steps_before)
+                loop = _call_advance(model, integrator, dt, params, loop, t_stop, tol, chunk, cfl, max_dt)
+                _wait(loop)
+                _raise_for(loop, dt is not None)
+                t_now = float(loop.t)
+                if int(loop.steps) == steps_before and t_now < t_stop and not float(loop.residual) <= tol:
+                    raise JaxsphError(f"the run stalled at t = {t_now:.6g}: the steady-state residual is "
+                                      f"{float(loop.residual)} (not a number?)")
+                bar.update(t_now, int(loop.steps), float(loop.residual) if steady_tol else None)
+                if float(loop.residual) <= tol:
+                    done = True
+                    break
+                if t_now >= t_stop:
+                    break
+                _check_step_budget(int(loop.steps), t_now, t_final, max_steps, steady_tol is not None)
+            times.append(t_now)
+            frames.append(State(np.asarray(loop.state.h), np.asarray(loop.state.q)))
+            if done:
                 break
-            if t_now >= t_stop:
-                break
-            _check_step_budget(int(loop.steps), t_now, t_final, max_steps, steady_tol is not None)
-        times.append(t_now)
-        frames.append(State(np.asarray(loop.state.h), np.asarray(loop.state.q)))
-        if done:
-            break
-    bar.close()
     wall = time.perf_counter() - start
     res = float(loop.residual)
     return Integration(

@@ -199,15 +199,14 @@ def accuracy_cost_study(scenes=DEFAULT_SCENES, methods=None, sizes=DEFAULT_SIZES
     if repeats < 1:
         raise JaxsphError(f"repeats must be at least 1, got {repeats}")
     runs = plan(scenes, methods, sizes, weights, jitters, ratios, quick=quick)
-    bar = Progress(len(runs), "accuracy-cost", enabled=progress, stream=stream or sys.stderr, unit="runs")
-    rows, start = [], time.perf_counter()
-    for i, point in enumerate(runs):
-        bar.label = f"accuracy-cost {point.scene} {point.method.label} N={point.n}"
-        bar.update(i, i)
-        rows.append(measure(point, repeats))
-    bar.label = f"accuracy-cost done in {time.perf_counter() - start:.0f} s"
-    bar.update(len(runs), len(runs))
-    bar.close()
+    with Progress(len(runs), "accuracy-cost", enabled=progress, stream=stream or sys.stderr, unit="runs") as bar:
+        rows, start = [], time.perf_counter()
+        for i, point in enumerate(runs):
+            bar.label = f"accuracy-cost {point.scene} {point.method.label} N={point.n}"
+            bar.update(i, i)
+            rows.append(measure(point, repeats))
+        bar.label = f"accuracy-cost done in {time.perf_counter() - start:.0f} s"
+        bar.update(len(runs), len(runs))
     price_of_balance(rows)
     return rows
 

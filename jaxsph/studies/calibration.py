@@ -201,22 +201,20 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
     v = jnp.asarray(start) / scales
     opt_state = optimizer.init(v)
     history = []
-    bar = Progress(iterations, label="calibrate", enabled=progress, unit="iterations")
-    for it in range(int(iterations)):
-        value, grad = value_and_grad(v)
-        value, gnorm = float(value), float(jnp.linalg.norm(grad))
-        if not (math.isfinite(value) and math.isfinite(gnorm)):
-            bar.close()
-            raise JaxsphError(f"calibration iteration {it}: the loss or its gradient is not finite "
-                              f"(loss {value}, |grad| {gnorm}); lower the step (cfl or dt) or "
-                              "tighten the bounds")
-        history.append(Iteration(value, gnorm, named_values(layout, np.asarray(v * scales))))
-        bar.update(it + 1, it + 1)
-        if value <= tol:
-            break
-        updates, opt_state = optimizer.update(grad, opt_state, v)
-        v = jnp.clip(optax.apply_updates(v, updates), lower, upper)
-    bar.close()
+    with Progress(iterations, label="calibrate", enabled=progress, unit="iterations") as bar:
+        for it in range(int(iterations)):
+            value, grad = value_and_grad(v)
+            value, gnorm = float(value), float(jnp.linalg.norm(grad))
+            if not (math.isfinite(value) and math.isfinite(gnorm)):
+                raise JaxsphError(f"calibration iteration {it}: the loss or its gradient is not finite "
+                                  f"(loss {value}, |grad| {gnorm}); lower the step (cfl or dt) or "
+                                  "tighten the bounds")
+            history.append(Iteration(value, gnorm, named_values(layout, np.asarray(v * scales))))
+            bar.update(it + 1, it + 1)
+            if value <= tol:
+                break
+            updates, opt_state = optimizer.update(grad, opt_state, v)
+            v = jnp.clip(optax.apply_updates(v, updates), lower, upper)
     # the loss at the last values from the program already compiled (its gradient is dropped):
     # one more run costs less than compiling the forward loss on its own
     final = float(value_and_grad(v)[0])

@@ -316,27 +316,26 @@ def stability_study(quick: bool = False, schemes=None, integrators=None, progres
     if workers < 1:
         raise JaxsphError(f"workers must be at least 1, got {workers}")
     runs = plan(quick, schemes, integrators, cases)
-    bar = Progress(len(runs), label="stability", enabled=progress)
-    rows = []
-    total_steps = 0
-    if workers > 1 and cases is CASES and len(runs) > 1:
-        index = {case.name: k for k, case in enumerate(CASES)}
-        jobs = [(index[case.name], quick, scheme, integrator) for case, scheme, integrator in runs]
-        with process_pool(workers) as pool:
-            for k, row in enumerate(pool.map(_run_job, jobs)):
+    with Progress(len(runs), label="stability", enabled=progress) as bar:
+        rows = []
+        total_steps = 0
+        if workers > 1 and cases is CASES and len(runs) > 1:
+            index = {case.name: k for k, case in enumerate(CASES)}
+            jobs = [(index[case.name], quick, scheme, integrator) for case, scheme, integrator in runs]
+            with process_pool(workers) as pool:
+                for k, row in enumerate(pool.map(_run_job, jobs)):
+                    total_steps += row.steps
+                    rows.append(row)
+                    bar.update(k + 1, total_steps)
+        else:
+            for k, (case, scheme, integrator) in enumerate(runs):
+                bar.label = f"stability {case.name} {scheme} {integrator}"
+                bar.update(k, total_steps)
+                row = run_case(case, scheme, integrator)
                 total_steps += row.steps
                 rows.append(row)
-                bar.update(k + 1, total_steps)
-    else:
-        for k, (case, scheme, integrator) in enumerate(runs):
-            bar.label = f"stability {case.name} {scheme} {integrator}"
-            bar.update(k, total_steps)
-            row = run_case(case, scheme, integrator)
-            total_steps += row.steps
-            rows.append(row)
-    bar.label = "stability"
-    bar.update(len(runs), total_steps)
-    bar.close()
+        bar.label = "stability"
+        bar.update(len(runs), total_steps)
     return rows
 
 
