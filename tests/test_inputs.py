@@ -264,3 +264,15 @@ def test_unsorted_particles_are_named_with_plain_numbers():
     """issue 33: the message printed ``np.float64(1e+16)``."""
     with pytest.raises(JaxsphError, match=r"x\[1\] = 1e\+16 >= x\[2\] = 3\.0$"):
         ParticleSet(x=np.array([0.5, 1e16, 3.0]), w=np.ones(3), domain=(0.0, 3.0))
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda p: p.rollout(10**9, dt=0.01), "more than 10000000: a compiled scan cannot be interrupted"),
+    (lambda p: jaxsph.water_budget(p, 10**12), "more than 10000000"),
+    (lambda p: p.rollout("abc", dt=0.01), "number of steps must be a non-negative whole number"),
+])
+def test_rollouts_too_long_to_interrupt_are_refused(make, message):
+    """issue 33: these ran for hours and ignored Ctrl-C (one compiled scan)."""
+    p = jaxsph.setup("dam-stoker", 40)
+    with pytest.raises(JaxsphError, match=message):
+        make(p)

@@ -67,10 +67,24 @@ def check_save_steps(save_every) -> int:
     return int(save_every)
 
 
+#: the most steps one rollout (one compiled ``lax.scan``) takes: a scan cannot be interrupted
+#: once it runs (Ctrl-C waits for its end), so a longer one is refused rather than left to hang
+MAX_ROLLOUT_STEPS = 10_000_000
+
+
 def check_steps(n_steps) -> int:
-    """A fixed number of steps as an ``int``, refused unless it is a non-negative whole number."""
-    if isinstance(n_steps, bool) or not float(n_steps).is_integer() or int(n_steps) < 0:
+    """A fixed number of steps as an ``int``, refused unless it is a whole number from 0 to
+    :data:`MAX_ROLLOUT_STEPS`."""
+    try:
+        whole = not isinstance(n_steps, (bool, str)) and float(n_steps).is_integer()
+    except (TypeError, ValueError):
+        whole = False
+    if not whole or int(n_steps) < 0:
         raise JaxsphError(f"number of steps must be a non-negative whole number, got {n_steps!r}")
+    if int(n_steps) > MAX_ROLLOUT_STEPS:
+        raise JaxsphError(f"{int(n_steps)} steps in one rollout is more than {MAX_ROLLOUT_STEPS}: a "
+                          "compiled scan cannot be interrupted once it runs; run it in pieces, "
+                          "each starting from the last one's state")
     return int(n_steps)
 
 
