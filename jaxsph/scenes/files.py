@@ -19,6 +19,9 @@ def call_user_code(where: str, fn, *args):
         raise JaxsphError(f"{where}: {err}") from None
     except Exception as err:  # the user's code: report it in one line
         raise JaxsphError(f"{where} failed: {type(err).__name__}: {err}") from None
+    except SystemExit as err:  # sys.exit() in a scene file or callback is not the run's exit
+        raise JaxsphError(f"{where} called sys.exit({err.code!r}); a scene file and its "
+                          "callbacks must return values, not exit") from None
 
 
 def load_scene_file(spec: str) -> Scene:

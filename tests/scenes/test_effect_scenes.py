@@ -210,6 +210,17 @@ def test_a_broken_scene_file_is_reported_in_one_line(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "ValueError: oops" in err
 
 
+@pytest.mark.parametrize("code", [0, 3])
+def test_a_scene_file_that_exits_is_reported_in_one_line(tmp_path, capsys, code):
+    """issue 33: ``sys.exit(0)`` in a scene file made ``jaxsph run`` print nothing and exit 0
+    (``sys.exit(3)``: exit 3, silently)."""
+    path = tmp_path / "leaves.py"
+    path.write_text(f"import sys\nsys.exit({code})\n")
+    assert main(["run", f"{path}:x", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"called sys.exit({code})" in err
+
+
 def test_list_shows_each_scenes_effects(capsys):
     assert main(["list"]) == 0
     lines = capsys.readouterr().out.splitlines()
