@@ -292,8 +292,7 @@ def _run(args) -> None:
           f"{r.steps} steps{f' (+{r.rejected} retried)' if r.rejected else ''}, {r.wall_time:.2f} s "
           f"(+{r.compile_time:.2f} s compile){status}")
     print(f"forward tendency: {r.kernel_path}")
-    if r.exact() is not None:
-        print(f"L1 error of h against the exact solution: {r.l1_error():.4e}")
+    # the run's files first: a scene's exact() that fails then loses nothing
     if out is not None:
         r.save_npz(out)
         print(f"wrote {out}")
@@ -302,6 +301,8 @@ def _run(args) -> None:
 
         plotting.plot_profile(r, str(plot))
         print(f"wrote {plot}")
+    if r.exact() is not None:
+        print(f"L1 error of h against the exact solution: {r.l1_error():.4e}")
 
 
 STUDIES = ("stability", "accuracy-cost")

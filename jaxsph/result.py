@@ -11,7 +11,7 @@ import numpy as np
 
 from ._errors import JaxsphError
 from .effects import describe
-from .scenes import Scene, get_scene
+from .scenes import Scene, call_user_code, get_scene
 from .space import norms
 from .stepping.status import Status
 
@@ -67,11 +67,25 @@ class Result:
         return self.scene_def if self.scene_def is not None else get_scene(self.scene)
 
     def exact(self, t: float | None = None):
-        """Exact ``(h, q)`` at the particles (``None`` if the scene has none)."""
+        """Exact ``(h, q)`` at the particles (``None`` if the scene has none). A scene's
+        ``exact`` that raises, or returns anything but two finite arrays of one value per
+        particle, gives one :class:`JaxsphError` naming the scene."""
         sc = self.scene_spec
         if sc.exact is None:
             return None
-        return sc.exact(self.x, self.Z, self.t if t is None else t)
+        where = f"scene {self.scene!r}: exact()"
+        ref = call_user_code(where, sc.exact, self.x, self.Z, self.t if t is None else t)
+        try:
+            h, q = (np.asarray(v, dtype=np.float64) for v in ref)
+        except (TypeError, ValueError):
+            raise JaxsphError(f"{where} must return (h, q), two arrays of real numbers") from None
+        n = self.x.shape[0]
+        if h.shape != (n,) or q.shape != (n,):
+            raise JaxsphError(f"{where} must return (h, q) with one value per particle ({n}), got "
+                              f"shapes {h.shape} and {q.shape}")
+        if not (np.all(np.isfinite(h)) and np.all(np.isfinite(q))):
+            raise JaxsphError(f"{where} returned NaN or infinite values")
+        return h, q
 
     def l1_error(self) -> float:
         """``(1/L) sum_i w_i |h_i - h_exact(x_i)|``."""

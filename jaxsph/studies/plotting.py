@@ -8,12 +8,14 @@ returned either way. matplotlib is imported when the first figure is drawn, not 
 from __future__ import annotations
 
 import math
+from functools import partial
 
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .._errors import JaxsphError
+from ..scenes import call_user_code
 
 if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn
     from matplotlib.figure import Figure
@@ -53,7 +55,9 @@ def _scene(result):
 def _exact_fn(result):
     """The scene's exact solution ``(x, Z, t) -> (h, q)``, or ``None``."""
     scene = _scene(result)
-    return None if scene is None else scene.exact
+    if scene is None or scene.exact is None:
+        return None
+    return partial(call_user_code, f"scene {scene.name!r}: exact()", scene.exact)
 
 
 def _exact_label(result):

@@ -264,6 +264,42 @@ def test_errors_in_a_users_callbacks_are_one_line(tmp_path, capsys, name, messag
     assert len(err.splitlines()) == 1 and message in err, err
 
 
+BAD_EXACT = '''
+import dataclasses
+import numpy as np
+import jaxsph
+
+def flat(x):
+    return np.zeros_like(x)
+
+def still(x, Z, dtype):
+    return np.ones(x.size, dtype), np.zeros(x.size, dtype)
+
+base = jaxsph.Scene("lake", "a lake with a bad exact()", (0.0, 1.0), flat, still,
+                    jaxsph.Wall(), jaxsph.Wall(), "unsteady", 0.05)
+short = dataclasses.replace(base, exact=lambda x, Z, t: (np.ones(7), np.zeros(7)))
+raises = dataclasses.replace(base, exact=lambda x, Z, t: 1 / 0)
+nan = dataclasses.replace(base, exact=lambda x, Z, t: (np.full(x.size, np.nan), np.zeros(x.size)))
+'''
+
+
+@pytest.mark.parametrize("name, message", [
+    ("short", "exact() must return (h, q) with one value per particle (40)"),
+    ("raises", "exact() failed: ZeroDivisionError"),
+    ("nan", "exact() returned NaN or infinite values"),
+])
+def test_a_bad_exact_solution_is_one_line_after_the_outputs_are_written(tmp_path, capsys, name, message):
+    """issue 33: a wrong-length or raising ``exact`` gave a traceback before ``--out`` was
+    written (the run was lost); one returning NaN printed ``L1 ... nan`` and exit 0."""
+    path = tmp_path / "bad_exact.py"
+    path.write_text(textwrap.dedent(BAD_EXACT))
+    out = tmp_path / "kept.npz"
+    assert main(["run", f"{path}:{name}", "--particles", "40", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err
+    assert np.load(out)["h"].shape == (40,)
+
+
 def test_rollout_uses_the_scenes_step_cap():
     """rain-plane starts dry: without its max_dt the first CFL step would be unbounded."""
     p = jaxsph.setup("rain-plane", 50)
