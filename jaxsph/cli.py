@@ -13,10 +13,11 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from ._cache import stored_text, use_compilation_cache
+from ._cache import stored_text
 from ._defaults import (DEFAULT_CFL, DEFAULT_FLUX, DEFAULT_KERNEL, DEFAULT_LIMITER, DEFAULT_PARTICLES,
                         DEFAULT_RATIO, DEFAULT_SCHEME)
 from ._errors import JaxsphError
+from .cli_settings import THREADS_HELP, choose_threads, command_settings, settings
 
 # Only these jax-free modules load with the parser: ``jaxsph --help`` and ``--version`` answer
 # without importing JAX (which takes 1.3-2.8 s here). The modules a command needs, and JAX with
@@ -74,60 +75,6 @@ def _stored_listing() -> str:
     first ``list`` after an install or an edit of the package builds it from the registries
     (:func:`_listing`, which imports JAX); later ones read it back without importing JAX."""
     return stored_text("list", _listing)
-
-
-def _settings(use_cache: bool = True) -> None:
-    """The program's own global JAX settings: x64 (float64 runs need it) and, with
-    ``use_cache``, JAX's persistent compilation cache in the per-user folder
-    (:func:`jaxsph.use_compilation_cache`), unless the program that called ``main`` chose a
-    cache folder itself. The studies' worker processes take both settings from this process
-    (:func:`jaxsph.studies._workers.process_pool`)."""
-    from .model import enable_x64
-
-    enable_x64()
-    if not use_cache:
-        return
-    import jax
-
-    if jax.config.jax_compilation_cache_dir is not None:
-        return
-    use_compilation_cache()
-
-
-THREADS_HELP = ("threads of XLA's CPU pool: a number, or auto (default: one thread for small problems, "
-                "where hand-offs between threads cost more than they save; see jaxsph.stepping.threads)")
-
-
-def backends_started() -> bool:
-    """:func:`jaxsph._compat.backends_started`, imported when asked (it imports JAX)."""
-    from ._compat import backends_started as started
-
-    return started()
-
-
-def _choose_threads(option: str, n_particles: int, blocked: bool = False, scheme=None, order=1,
-                    flux="hll") -> None:
-    """Size XLA's CPU thread pool for this command's process: ``NPROC``, which XLA reads when its
-    CPU backend starts (nothing else in jaxsph writes the environment). ``auto`` is
-    :func:`jaxsph.stepping.threads.threads_for` (``blocked``: the run's model is evaluated in blocks;
-    ``scheme``: its ``threads_from`` at this ``order`` with this ``flux``). Where a backend already
-    runs (``main`` called from a program that uses JAX) the pool is fixed: ``auto`` leaves it, and
-    an explicit count that differs from it is refused."""
-    from .stepping.threads import check_threads, scheme_threads_from, threads_for
-
-    if option == "auto":
-        if backends_started():
-            return
-        count = threads_for(max(int(n_particles), 1), blocked=blocked,
-                            threads_from=None if scheme is None else scheme_threads_from(scheme, order, flux))
-    else:
-        count = check_threads(option)
-        if backends_started():
-            if os.environ.get("NPROC") != str(count):
-                raise JaxsphError(f"--threads {count}: JAX's CPU backend already runs with the thread "
-                                  "pool it started with; set NPROC before the program starts JAX")
-            return
-    os.environ["NPROC"] = str(count)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -386,7 +333,15 @@ def main(argv=None) -> int:
     """The command line (``argv``: its arguments, default ``sys.argv[1:]``); returns the exit
     status. ``--help``, ``--version`` and a ``list`` read back from the cache folder import no
     JAX; the other commands switch on JAX's x64 mode and its persistent compilation cache
-    (:func:`_settings`) for this process."""
+    (:func:`jaxsph.cli_settings.settings`) and size XLA's thread pool (``NPROC``) while they run. Called from a
+    program, ``main`` gives those settings back when it returns (the pool keeps the size it
+    started with)."""
+    with command_settings() as saved:
+        return _main(argv, saved)
+
+
+def _main(argv, saved: dict) -> int:
+    """:func:`main` itself; ``saved`` collects the JAX settings it changes."""
     try:
         try:
             args = _parser().parse_args(argv)
@@ -397,9 +352,9 @@ def main(argv=None) -> int:
         if args.command == "list":
             print(_stored_listing())
             if "jax" in sys.modules:  # JAX is loaded (by this listing, or by the calling program)
-                _settings(use_cache=False)
+                settings(saved, use_cache=False)
         elif args.command == "run":
-            _settings()
+            settings(saved)
             from .stepping.integrators import resolve_integrator
             from .stepping.threads import blocked_forward
 
@@ -408,18 +363,18 @@ def main(argv=None) -> int:
             args.integrator = resolve_integrator(args.integrator, args.order)
             blocked = blocked_forward(args.particles, args.scheme, args.order, args.limiter, _block(args.block),
                                       args.flux)
-            _choose_threads(args.threads, args.particles, blocked, args.scheme, args.order, args.flux)
+            choose_threads(args.threads, args.particles, blocked, args.scheme, args.order, args.flux)
             _run(args)
         elif args.command == "study":
-            _settings()
+            settings(saved)
             return _study(args)
         else:
             if args.particles < 20:
                 raise JaxsphError(f"demo needs at least 20 particles, got {args.particles}")
-            _settings()
+            settings(saved)
             from .studies.demo import demo
 
-            _choose_threads(args.threads, args.particles)
+            choose_threads(args.threads, args.particles)
             demo(args.out, args.particles, progress=not args.quiet, workers=args.workers)
         sys.stdout.flush()  # inside the try: a reader that left (| head) raises here, not at exit
     except JaxsphError as err:

@@ -343,3 +343,19 @@ def test_demo_refuses_a_file_as_its_folder_and_a_size_that_does_not_fit(tmp_path
     assert main(["demo", "--out", str(huge), "--particles", "1000000000", "--quiet"]) == 2
     assert "memory" in capsys.readouterr().err
     assert not huge.exists()
+
+
+def test_main_called_from_a_program_gives_its_settings_back(tmp_path):
+    """issue 33: ``jaxsph.cli.main()`` called from a program left ``NPROC=1`` in its environment
+    and JAX's x64 mode on."""
+    probe = (
+        "import os, jax\n"
+        "from jaxsph.cli import main\n"
+        f"code = main(['run', 'dam-stoker', '--particles', '40', '--t-final', '0.1', '--quiet'])\n"
+        "print(code, os.environ.get('NPROC'), jax.config.jax_enable_x64, jax.config.jax_compilation_cache_dir)\n")
+    env = cli_env(JAXSPH_CACHE_DIR=str(tmp_path / "cache"))
+    env.pop("NPROC", None)
+    env.pop("JAX_ENABLE_X64", None)
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[-4:] == ["0", "None", "False", "None"], done.stdout

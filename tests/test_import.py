@@ -100,5 +100,7 @@ def test_float32_works_without_x64_and_float64_after_enable(probe):
     assert probe["float64_dtype_after_enable"] == "float64"
 
 
-def test_the_command_line_enables_x64_itself(probe):
-    assert probe["cli_status"] == 0 and probe["x64_after_cli"] is True
+def test_the_command_line_gives_x64_back_to_its_caller(probe):
+    """The command switches x64 on while it runs (its float64 runs need it) and puts back the
+    caller's setting when ``main`` returns (issue 33: it left it on)."""
+    assert probe["cli_status"] == 0 and probe["x64_after_cli"] is False

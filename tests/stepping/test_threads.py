@@ -65,10 +65,10 @@ def test_a_scheme_with_heavy_kernels_gets_every_core_from_its_own_size():
 def test_the_command_line_chooses_threads_for_the_scheme(monkeypatch):
     """``jaxsph run --threads auto`` sizes the pool for its scheme: the ``NPROC`` it sets for its
     process (here with the backend taken as not started, and the run itself left out)."""
-    from jaxsph import cli
+    from jaxsph import cli, cli_settings
 
     asked = []
-    monkeypatch.setattr(cli, "backends_started", lambda: False)
+    monkeypatch.setattr(cli_settings, "backends_started", lambda: False)
     monkeypatch.setattr(cli, "_run", lambda args: asked.append(os.environ.get("NPROC")))
     monkeypatch.setenv("NPROC", "unset")  # so that monkeypatch restores the test's own NPROC ...
     monkeypatch.delenv("NPROC")  # ... after the command line wrote it
@@ -118,14 +118,15 @@ needs_proc = pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="re
 @needs_proc
 @pytest.mark.parametrize("option, expected", [pytest.param("auto", 1, marks=FULL), ("2", 2)])
 def test_the_command_line_sizes_the_pool_for_its_problem(option, expected):
-    """``--threads`` is ``NPROC`` in the command's own process, set before JAX starts there."""
+    """``--threads`` is ``NPROC`` in the command's own process, set before JAX starts there, and
+    given back (unset here) when ``main`` returns; the pool keeps its size."""
     done = _pool_threads_after(f"""
         from jaxsph.cli import main
         assert main(["run", "lake-immersed", "--particles", "40", "--quiet", "--threads", "{option}"]) == 0
     """)
     assert done.returncode == 0, done.stderr
     assert f"pool {expected}" in done.stdout
-    assert f"NPROC {expected}" in done.stdout
+    assert "NPROC None" in done.stdout
 
 
 @needs_proc
@@ -133,7 +134,7 @@ def test_the_command_line_sizes_the_pool_for_its_problem(option, expected):
 def test_the_jaxsph_command_sets_nproc_for_itself_only():
     """``jaxsph run --threads 1`` as a program (its arguments from the command line) in an
     environment without ``NPROC``: the process sets ``NPROC`` for itself and XLA starts there
-    with a one-thread pool."""
+    with a one-thread pool; ``main`` unsets it again when it returns."""
     env = {k: v for k, v in os.environ.items() if k != "NPROC"}
     probe = POOL + textwrap.dedent("""
         import sys
@@ -144,7 +145,7 @@ def test_the_jaxsph_command_sets_nproc_for_itself_only():
     done = subprocess.run([sys.executable, "-c", probe, "run", "lake-immersed", "--particles", "40", "--quiet",
                            "--threads", "1"], capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.strip().splitlines()[-1] == "pool 1 NPROC 1 status 0"
+    assert done.stdout.strip().splitlines()[-1] == "pool 1 NPROC None status 0"
 
 
 @needs_proc
