@@ -85,7 +85,8 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("list", help="list scenes, schemes, kernels, integrators")
 
     run = sub.add_parser("run", help="simulate one scene")
-    run.add_argument("scene", help="a scene name (jaxsph list) or path/to/file.py:NAME")
+    run.add_argument("scene", help="a scene name (jaxsph list) or path/to/file.py:NAME (the file is "
+                                   "Python and runs with your rights: only files you trust)")
     run.add_argument("--particles", type=int, default=DEFAULT_PARTICLES, help="interior particles N")
     run.add_argument("--scheme", default=DEFAULT_SCHEME)
     run.add_argument("--integrator", default=None, help="time integrator (default: euler at first order, "

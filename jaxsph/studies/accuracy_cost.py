@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._errors import JaxsphError
+from .._errors import JaxsphError, real_number
 from .._progress import Progress
 from ..api import run, setup
 from ..stepping.integrators import default_integrator, get_integrator
@@ -129,6 +129,12 @@ def plan(scenes=DEFAULT_SCENES, methods=None, sizes=DEFAULT_SIZES, weights=(None
     sizes = tuple(int(n) for n in sizes)
     if any(n < 10 for n in sizes):
         raise JaxsphError(f"particle counts must be at least 10, got {sizes}")
+    for jitter in jitters:  # the checks setup makes, before the first run rather than at it
+        jitter = real_number(jitter, "jitter", at_least=0)
+        if jitter >= 0.5:
+            raise JaxsphError(f"jitter must be below 0.5 (a fraction of the spacing), got {jitter:g}")
+    for ratio in ratios:
+        real_number(ratio, "kernel ratio l/dx", above=0)
     runs = []
     for scene, method, w, jitter, ratio, n in itertools.product(scenes, methods, weights, jitters, ratios, sizes):
         if method.scheme == "fv" and w not in (None, "fv"):

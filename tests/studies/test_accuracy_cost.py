@@ -83,3 +83,12 @@ def test_plan_refuses_bad_choices():
         plan(sizes=(5,))
     assert cli.main(["study", "accuracy-cost", "--sizes", "a,b"]) == 2
     assert cli.main(["study", "stability", "--sizes", "50"]) == 2
+
+
+@pytest.mark.parametrize("option, value, message", [("--ratios", "nan", "kernel ratio l/dx must be finite"),
+                                                    ("--jitters", "0.7", "jitter must be below 0.5")])
+def test_bad_ratios_and_jitters_are_refused_before_the_first_run(capsys, option, value, message):
+    """issue 33: these were refused only once the progress bar had started (at the run)."""
+    assert cli.main(["study", "accuracy-cost", "--quick", option, value]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("jaxsph: error: ") and message in err and "[" not in err
