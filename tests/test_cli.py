@@ -351,7 +351,7 @@ def test_main_called_from_a_program_gives_its_settings_back(tmp_path):
     probe = (
         "import os, jax\n"
         "from jaxsph.cli import main\n"
-        f"code = main(['run', 'dam-stoker', '--particles', '40', '--t-final', '0.1', '--quiet'])\n"
+        "code = main(['run', 'dam-stoker', '--particles', '40', '--t-final', '0.1', '--quiet'])\n"
         "print(code, os.environ.get('NPROC'), jax.config.jax_enable_x64, jax.config.jax_compilation_cache_dir)\n")
     env = cli_env(JAXSPH_CACHE_DIR=str(tmp_path / "cache"))
     env.pop("NPROC", None)
