@@ -26,7 +26,8 @@ def real_number(value, what: str, *, above=None, at_least=None) -> float:
     if not math.isfinite(number):
         raise JaxsphError(f"{what} must be finite, got {number:g}")
     if above is not None and not number > above:
-        raise JaxsphError(f"{what} must be above {above:g}, got {number:g}")
+        bound = "positive" if above == 0 else f"above {above:g}"
+        raise JaxsphError(f"{what} must be {bound}, got {number:g}")
     if at_least is not None and not number >= at_least:
         raise JaxsphError(f"{what} must be at least {at_least:g}, got {number:g}")
     return number

@@ -149,7 +149,7 @@ def test_second_ensemble_compiles_nothing():
     (dict(observations=[jaxsph.FinalState(1.0, np.zeros(30), weight=-1.0)]), "weight must be at least 0"),
     (dict(observations=[jaxsph.FinalState(1.0, np.zeros(30), weight=np.nan)]), "weight must be finite"),
     (dict(learning_rate=np.inf), "learning_rate must be finite"),
-    (dict(learning_rate=-0.1), "learning_rate must be above 0"),
+    (dict(learning_rate=-0.1), "learning_rate must be positive"),
     (dict(tol=np.nan), "tol .* must be finite"),
     (dict(fit=[jaxsph.Topography(smoothness=-1.0)]), "smoothness.* must be at least 0"),
     (dict(fit=[jaxsph.Topography(initial=np.zeros(7))]), r"one value per particle \(30\)"),
