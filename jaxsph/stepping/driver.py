@@ -202,9 +202,8 @@ def _wait(value) -> None:
     helper.start()
     try:
         finished.wait()
-    except KeyboardInterrupt:
+    finally:  # the helper has set the event (or is about to): let it end before going on
         helper.join()
-        raise
 
 
 def check_t_final(t_final, dtype) -> float:

@@ -98,8 +98,14 @@ POOL = textwrap.dedent("""
 
     def pool():
         \"\"\"Threads in XLA's CPU pool (named tf_XLAEigen).\"\"\"
-        tasks = os.listdir("/proc/self/task")
-        return [open(f"/proc/self/task/{t}/comm").read().strip() for t in tasks].count("tf_XLAEigen")
+        names = []
+        for t in os.listdir("/proc/self/task"):
+            try:  # a thread may end between the listing and the read
+                with open(f"/proc/self/task/{t}/comm") as comm:
+                    names.append(comm.read().strip())
+            except FileNotFoundError:
+                pass
+        return names.count("tf_XLAEigen")
 """)
 
 
