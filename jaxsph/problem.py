@@ -146,10 +146,7 @@ class Problem:
         differentiable in the width (``fvpm``'s ``int psi_i`` depend on it; ``sph`` and ``fv``
         volumes do not)."""
         width = self.params.kernel_width if kernel_width is None else kernel_width
-        if is_concrete(width):
-            self.model.check_width(width)
-        return self.model.weights.operator(self.model.neighbourhood, self.model.kernel, width,
-                                           self.model.dtype).volumes
+        return self.model.operator(width).volumes  # checks a concrete width; traces inline in a trace
 
     @property
     def dx(self) -> float:
