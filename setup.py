@@ -4,8 +4,14 @@ Everything else is in pyproject.toml. The kernel is an XLA FFI handler; its head
 jaxlib, a build requirement. ``optional=True``: where no C++ compiler is found (or jaxlib's
 headers are not there), the package installs without it and ``wb`` runs its XLA code
 (``jaxsph.schemes.wb_kernel.available()`` says which).
+
+The build bakes the SHA-256 of the source it compiles into the kernel (the macro
+``JAXSPH_WB_SOURCE_SHA256``, read back as ``jaxsph_wb_source_sha256()``): where a checkout's
+``wb_tendency.cc`` no longer matches the kernel that was built from it (edited, not reinstalled),
+``jaxsph.schemes.wb_kernel`` runs the XLA code and warns once, instead of running the stale kernel.
 """
 
+import hashlib
 import os
 import platform
 
@@ -28,8 +34,19 @@ FLAGS = ["-std=c++17", "-O3", "-march=native", "-fno-math-errno", "-ffp-contract
 if platform.machine().lower() in ("x86_64", "amd64"):
     FLAGS.append("-mprefer-vector-width=512")  # AVX-512 where the CPU has it (gcc's default is 256)
 
+SOURCE = "jaxsph/schemes/wb_tendency.cc"
+
+
+def source_sha256(path: str = SOURCE) -> str:
+    """The SHA-256 (hex) of the file's bytes, taken as ``jaxsph.schemes.wb_kernel.source_sha256``
+    takes it (the two must agree: a mismatch marks the kernel stale)."""
+    with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), path), "rb") as file:
+        return hashlib.sha256(file.read()).hexdigest()
+
+
 include = jaxlib_include()
 kernels = [] if include is None else [
-    Extension("jaxsph.schemes._wb_native", ["jaxsph/schemes/wb_tendency.cc"], include_dirs=[include],
+    Extension("jaxsph.schemes._wb_native", [SOURCE], include_dirs=[include],
+              define_macros=[("JAXSPH_WB_SOURCE_SHA256", f'"{source_sha256()}"')],
               extra_compile_args=FLAGS, language="c++", optional=True)]
 setup(ext_modules=kernels)

@@ -12,11 +12,11 @@ come from Python as attributes of the call.
 Where it runs is decided in one place, :func:`kernel_path`: for a scheme that allows it
 (:attr:`~jaxsph.schemes.Scheme.native`, i.e. ``wb``), at first order with HLL, in float32 or
 float64, with at most :data:`MAX_OFFSETS` stencil rows, where the package was built with a C++
-compiler (:func:`available`). Within such a run, a step where some particle is a shoreline film
-(``h <= FILM_DEPTH``) runs XLA's shoreline code (a ``lax.cond`` per step), and a platform other than
-the CPU runs XLA's code (``lax.platform_dependent``). Derivatives are the hand-written reverse pass
-of :mod:`jaxsph.schemes.wb_adjoint`, which recomputes everything from the step's inputs, so
-gradients do not depend on the path.
+compiler and the build is not stale (:func:`available`, below). Within such a run, a step where
+some particle is a shoreline film (``h <= FILM_DEPTH``) runs XLA's shoreline code (a ``lax.cond``
+per step), and a platform other than the CPU runs XLA's code (``lax.platform_dependent``).
+Derivatives are the hand-written reverse pass of :mod:`jaxsph.schemes.wb_adjoint`, which
+recomputes everything from the step's inputs, so gradients do not depend on the path.
 
 Values agree with the XLA code to a few ``eps`` of the tendency's scale (XLA contracts some
 multiply-adds into fused ones; the kernel rounds every operation as written). The lake at rest is
@@ -24,12 +24,22 @@ exact in both, since equal free surfaces give exactly zero pair terms whatever t
 mass is conserved to round-off, since each pair's mass flux enters its two particles with opposite
 weights (``tests/schemes/test_wb_kernel.py``; dam-stoker in ``tests/schemes/test_conservation.py``
 runs through the kernel).
+
+A stale build is not run: ``setup.py`` bakes the SHA-256 of the ``wb_tendency.cc`` it compiled into
+the kernel (:func:`built_sha256`), and where the package's own ``wb_tendency.cc`` (:data:`SOURCE`,
+beside this module: a checkout or an editable install) exists and hashes otherwise
+(:func:`source_sha256`), the source was edited after the build (or the kernel predates the hash):
+``wb`` runs its XLA code, :func:`available` is false, :func:`kernel_path` says so, and one
+:class:`~jaxsph.JaxsphWarning` per process names the fix (reinstall: ``pip install -e .`` or
+``pip install .``). Where no source is beside this module (an installed package that ships none),
+the build is trusted. The check runs where the kernel is first needed, not on import.
 """
 
 from __future__ import annotations
 
 import ctypes
 import functools
+import hashlib
 import importlib.machinery
 import importlib.util
 import os
@@ -42,6 +52,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._errors import JaxsphWarning
 from ._pairs import DRY_DEPTH
 from .fluxes import get_flux, hll
 
@@ -53,6 +64,11 @@ MAX_OFFSETS = 8
 #: (:func:`jaxsph.stepping.threads.scheme_threads_from`): the kernel splits its tiles over XLA's
 #: threads from 8 tiles (3 585 particles) on; measured: ``docs/lab-notes.md``
 THREADS_FROM = 10_000
+#: the kernel's C++ source as the package holds it, beside this module (absent from an installed
+#: package that ships no source): the kernel must have been built from this file
+SOURCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "wb_tendency.cc")
+#: the symbol of the built kernel that returns the SHA-256 of the source it was built from
+_HASH_SYMBOL = "jaxsph_wb_source_sha256"
 
 
 def _library_path() -> str | None:
@@ -73,23 +89,85 @@ def _library_path() -> str | None:
     return None
 
 
+def source_sha256(path: str | None = None) -> str | None:
+    """The SHA-256 (hex) of the bytes of the kernel's source ``path`` (default :data:`SOURCE`), as
+    ``setup.py`` hashes it for the build; ``None`` where there is no such file."""
+    try:
+        with open(SOURCE if path is None else path, "rb") as file:
+            return hashlib.sha256(file.read()).hexdigest()
+    except FileNotFoundError:
+        return None
+
+
+def built_sha256(library: ctypes.CDLL) -> str | None:
+    """The SHA-256 of the source the loaded kernel ``library`` was built from (baked in by
+    ``setup.py``); ``None`` for a build without it (one older than the check, or built by hand)."""
+    try:
+        function = getattr(library, _HASH_SYMBOL)
+    except AttributeError:
+        return None
+    function.restype, function.argtypes = ctypes.c_char_p, []
+    value = function()
+    return value.decode("ascii") if value else None
+
+
+def stale_message(path: str, built: str | None, source: str | None) -> str | None:
+    """The warning for a kernel at ``path`` built from the source of hash ``built`` where the
+    package's source hashes ``source`` (``None``: no source, the build is trusted); ``None``
+    where the kernel is not stale."""
+    if source is None or built == source:
+        return None
+    what = ("carries no hash of its source (built before jaxsph checked)" if built is None
+            else f"was built from another {os.path.basename(SOURCE)} (sha256 {built[:12]}, the "
+                 f"source now is {source[:12]})")
+    return (f"jaxsph: the compiled wb kernel {path} {what}: it is stale, so wb runs its XLA code "
+            "instead. Rebuild it by reinstalling jaxsph: pip install -e . (editable) or pip install .")
+
+
+class _Loaded(NamedTuple):
+    """The kernel's library, or ``None`` and the reason (a :func:`kernel_path` reason's tail)."""
+
+    library: ctypes.CDLL | None
+    reason: str | None
+
+
 @functools.cache
-def _library() -> ctypes.CDLL | None:
+def _load() -> _Loaded:
+    """Load the kernel once per process, and check that it was built from :data:`SOURCE`
+    (:func:`stale_message`): a stale or broken build gives ``None`` and warns once."""
     path = _library_path()
     if path is None:
-        return None
+        return _Loaded(None, "the compiled kernel was not built: no C++ compiler at install")
     try:
-        return ctypes.CDLL(path)
+        library = ctypes.CDLL(path)
     except OSError as error:  # a broken build: XLA's code runs, and says why once
         warnings.warn(f"jaxsph: the compiled wb kernel {path} does not load ({error}); wb runs its "
-                      "XLA code", RuntimeWarning, stacklevel=2)
-        return None
+                      "XLA code", RuntimeWarning, stacklevel=3)
+        return _Loaded(None, "the compiled kernel does not load")
+    message = stale_message(path, built_sha256(library), source_sha256())
+    if message is not None:
+        warnings.warn(message, JaxsphWarning, stacklevel=3)
+        return _Loaded(None, "the compiled kernel is stale: reinstall jaxsph (pip install -e . or pip install .)")
+    return _Loaded(library, None)
+
+
+def _library() -> ctypes.CDLL | None:
+    """The loaded kernel, ``None`` where it is missing, broken or stale (:func:`_load`)."""
+    return _load().library
 
 
 def available() -> bool:
-    """Whether the compiled kernel was built when jaxsph was installed (a C++ compiler was found).
-    Loads the library (not JAX's backend)."""
+    """Whether the compiled kernel can run: it was built when jaxsph was installed (a C++ compiler
+    was found), it loads, and it was built from the package's ``wb_tendency.cc`` where the package
+    holds that file (else it is stale: one :class:`~jaxsph.JaxsphWarning`, see the module
+    docstring). Loads the library (not JAX's backend)."""
     return _library() is not None
+
+
+def unavailable_reason() -> str | None:
+    """Why the compiled kernel cannot run (not built, does not load, stale), in a few words;
+    ``None`` where it can (:func:`available`)."""
+    return _load().reason
 
 
 class KernelPath(NamedTuple):
@@ -125,14 +203,17 @@ def kernel_path(scheme, order=1, flux="hll", dtypes=(), offsets=None) -> KernelP
         return KernelPath(False, f"XLA code ({offsets} stencil rows; the compiled kernel holds "
                                  f"at most {MAX_OFFSETS})")
     if not available():
-        return KernelPath(False, "XLA code (the compiled kernel was not built: no C++ compiler at install)")
+        return KernelPath(False, f"XLA code ({unavailable_reason()})")
     return KernelPath(True, "compiled kernel (XLA code on steps with shoreline films)")
 
 
 @functools.cache
 def _registered() -> bool:
-    """Register the kernel's FFI targets with XLA, once, on first use (not on import)."""
+    """Register the kernel's FFI targets with XLA, once, on first use (not on import); a
+    ``RuntimeError`` naming the reason where the kernel cannot run (:func:`unavailable_reason`)."""
     library = _library()
+    if library is None:
+        raise RuntimeError(f"jaxsph: the compiled wb kernel cannot run: {unavailable_reason()}")
     for target in _TARGETS.values():
         jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(library, target)), platform="cpu")
     return True

@@ -257,10 +257,28 @@ ffi::Error wb_tendency(ffi::ThreadPool pool, ffi::Buffer<D> h, ffi::Buffer<D> q,
 JAXSPH_WB_HANDLER(jaxsph_wb_tendency_f64, ffi::F64)
 JAXSPH_WB_HANDLER(jaxsph_wb_tendency_f32, ffi::F32)
 
+// The SHA-256 (hex) of this file as setup.py hashed it for the build (it passes the macro);
+// "" for a build that did not pass it. jaxsph.schemes.wb_kernel compares it with the hash of the
+// wb_tendency.cc beside it, where that file exists, and runs XLA's code instead of a kernel built
+// from another source (an edit not followed by a reinstall)
+#ifndef JAXSPH_WB_SOURCE_SHA256
+#define JAXSPH_WB_SOURCE_SHA256 ""
+#endif
+
+extern "C" const char* jaxsph_wb_source_sha256() { return JAXSPH_WB_SOURCE_SHA256; }
+
 // A module object, so that `import jaxsph.schemes._wb_native` works (jaxsph.schemes.wb_kernel loads the library with
-// ctypes and reads the two handler symbols above; the module itself holds nothing)
+// ctypes and reads the symbols above); it holds the same hash as `source_sha256`
 static PyModuleDef wb_native_module = {PyModuleDef_HEAD_INIT, "_wb_native",
                                        "jaxsph's compiled wb kernel (see jaxsph.schemes.wb_kernel)", -1,
                                        nullptr};
 
-PyMODINIT_FUNC PyInit__wb_native() { return PyModule_Create(&wb_native_module); }
+PyMODINIT_FUNC PyInit__wb_native() {
+  PyObject* module = PyModule_Create(&wb_native_module);
+  if (module != nullptr &&
+      PyModule_AddStringConstant(module, "source_sha256", JAXSPH_WB_SOURCE_SHA256) < 0) {
+    Py_DECREF(module);
+    return nullptr;
+  }
+  return module;
+}

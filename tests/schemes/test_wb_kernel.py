@@ -17,8 +17,10 @@ float32, the lake on the lattice, vmap over states, the model's path for wb and 
 adds the other layouts, widths and dtypes, the jittered lake, nine rows, the nested vmap and the
 model's path for float32, order 2 and Rusanov."""
 
+import hashlib
 import os
 import re
+import warnings
 from functools import partial
 from pathlib import Path
 
@@ -36,13 +38,13 @@ from jaxsph.schemes.wb import WB
 
 REQUIRED = os.environ.get("JAXSPH_REQUIRE_NATIVE") == "1"
 pytestmark = pytest.mark.skipif(not (native.available() or REQUIRED),
-                                reason="jaxsph was installed without its compiled kernel (no C++ compiler)")
+                                reason=f"the compiled kernel cannot run: {native.unavailable_reason()}")
 #: tolerance in units of eps times the largest entry of an output
 TOLERANCE = 16
 
 
 def test_the_kernel_was_built():
-    assert native.available(), "jaxsph._wb_native is missing: pip install . found no C++ compiler"
+    assert native.available(), f"jaxsph._wb_native cannot run: {native.unavailable_reason()}"
 
 
 def moving_state(problem, seed):
@@ -297,3 +299,73 @@ def test_a_gpu_program_holds_no_kernel_call():
     traced = jax.jit(lambda s: p.tendency(s).dh).trace(p.state0)
     assert "jaxsph_wb_tendency" in traced.lower(lowering_platforms=("cpu",)).as_text()
     assert "jaxsph_wb_tendency" not in traced.lower(lowering_platforms=("cuda",)).as_text()
+
+
+@pytest.fixture
+def reload_kernel(monkeypatch):
+    """``monkeypatch``, with the kernel loaded afresh (:func:`native._load` is cached per process)
+    before the test and again, as installed, after it."""
+    native._load.cache_clear()
+    yield monkeypatch
+    native._load.cache_clear()
+
+
+def stale_warnings(record):
+    return [w for w in record if issubclass(w.category, jaxsph.JaxsphWarning)]
+
+
+def test_a_kernel_built_from_the_packages_source_runs_without_a_warning(reload_kernel):
+    """The build's hash (setup.py's) is the hash of wb_tendency.cc beside wb_kernel.py."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", jaxsph.JaxsphWarning)
+        assert native.available() and native.unavailable_reason() is None
+        assert native.kernel_path(WB).compiled
+    built = native.built_sha256(native._library())
+    assert built is not None and built == native.source_sha256() and len(built) == 64
+    assert native.source_sha256() == hashlib.sha256(Path(native.SOURCE).read_bytes()).hexdigest()
+
+
+def test_without_its_source_the_build_is_trusted(reload_kernel, tmp_path):
+    """An installed package that ships no wb_tendency.cc: the kernel runs, no warning."""
+    reload_kernel.setattr(native, "SOURCE", str(tmp_path / "wb_tendency.cc"))
+    assert native.source_sha256() is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", jaxsph.JaxsphWarning)
+        assert native.available() and native.kernel_path(WB).compiled
+
+
+@pytest.mark.parametrize("stale", ["edited source", "build without a hash"])
+def test_a_stale_kernel_is_not_run(reload_kernel, tmp_path, stale):
+    """Issue 33: wb_tendency.cc edited (the pressure term x 1000) without a reinstall, or a kernel
+    built before builds carried their source's hash. One JaxsphWarning naming the fix, however
+    often the kernel is asked for; the kernel counts as unavailable, and a run is XLA's code's."""
+    if stale == "edited source":
+        edited = tmp_path / "wb_tendency.cc"
+        source = Path(native.SOURCE).read_text()
+        assert "const T dp = half_g * (p_r - p_l) * (p_r + p_l);" in source
+        edited.write_text(source.replace("const T dp = half_g *", "const T dp = T(1000) * half_g *"))
+        reload_kernel.setattr(native, "SOURCE", str(edited))
+    else:
+        reload_kernel.setattr(native, "built_sha256", lambda library: None)
+    jaxsph.enable_x64()
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        assert not native.available()
+        path = native.kernel_path(WB, 1, "hll", ["float64"] * 5, 2)
+        result = jaxsph.simulate("dam-stoker", 50)
+        assert not native.available()
+    (warning,) = stale_warnings(record)
+    message = str(warning.message)
+    assert "stale" in message and "XLA code" in message
+    assert "pip install -e ." in message and "pip install ." in message
+    assert path == (False, "XLA code (the compiled kernel is stale: reinstall jaxsph "
+                           "(pip install -e . or pip install .))")
+    assert result.kernel_path == path.reason
+    p = jaxsph.setup("dam-stoker", 50)
+    assert "jaxsph_wb_tendency" not in str(jax.make_jaxpr(lambda s: p.tendency(s).dh)(p.state0))
+    want = jaxsph.simulate("dam-stoker", 50, scheme=WB_XLA)
+    assert result.steps == want.steps > 0 and result.t == want.t
+    np.testing.assert_array_equal(result.h, want.h)
+    np.testing.assert_array_equal(result.q, want.q)
+    with pytest.raises(RuntimeError, match="stale"):  # registering it (uncached) refuses, naming why
+        native._registered.__wrapped__()
