@@ -1,5 +1,5 @@
 """The exception jaxsph raises for bad input, its warning for a run that will not give what its
-options suggest, and the check of a numeric setting."""
+options suggest, the check of a numeric setting, and one-line errors from a user's code."""
 
 import math
 
@@ -31,3 +31,17 @@ def real_number(value, what: str, *, above=None, at_least=None) -> float:
     if at_least is not None and not number >= at_least:
         raise JaxsphError(f"{what} must be at least {at_least:g}, got {number:g}")
     return number
+
+
+def call_user_code(where: str, fn, *args):
+    """Call a user's function; whatever it raises becomes a one-line :class:`JaxsphError` that
+    says ``where`` (a jaxsph error keeps its text behind that prefix)."""
+    try:
+        return fn(*args)
+    except JaxsphError as err:
+        raise JaxsphError(f"{where}: {err}") from None
+    except Exception as err:  # the user's code: report it in one line
+        raise JaxsphError(f"{where} failed: {type(err).__name__}: {err}") from None
+    except SystemExit as err:  # sys.exit() in a scene file or callback is not the run's exit
+        raise JaxsphError(f"{where} called sys.exit({err.code!r}); a scene file and its "
+                          "callbacks must return values, not exit") from None

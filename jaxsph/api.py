@@ -18,7 +18,7 @@ import numpy as np
 
 from ._defaults import DEFAULT_CFL, DEFAULT_PARTICLES, DEFAULT_RATIO
 from ._errors import JaxsphError, real_number
-from .effects import initial_parameters
+from .effects import check_run, check_step_cap, initial_parameters
 from .model import Params, State, check_order, get_dtype, make_model
 from .problem import Problem, check_params, check_state
 from .result import Result
@@ -43,16 +43,25 @@ def _call_scene(scene: Scene, callback: str, *args):
     return call_user_code(f"scene {scene.name!r}: {callback}()", getattr(scene, callback), *args)
 
 
+def _real(scene: Scene, what: str, value) -> np.ndarray:
+    """A callback's array, refused unless its values are real numbers (complex values would
+    lose their imaginary part, strings and objects fail deep inside NumPy)."""
+    array = np.asarray(value)
+    if array.dtype.kind not in "biuf":
+        raise JaxsphError(f"scene {scene.name!r}: {what} must be real numbers, got {array.dtype} values")
+    return array
+
+
 def _scene_arrays(scene: Scene, particles: ParticleSet, dtype):
     """Topography and initial state at the particles, checked for shape and finiteness."""
     n = particles.n
-    z = np.asarray(_call_scene(scene, "topography", particles.x), dtype=np.float64)
+    z = _real(scene, "topography(x)", _call_scene(scene, "topography", particles.x)).astype(np.float64)
     if z.shape != (n,):
         raise JaxsphError(f"scene {scene.name!r}: topography(x) returned shape {z.shape} for {n} particles")
     state = _call_scene(scene, "initial", particles.x, z.astype(dtype), np.dtype(dtype).type)
     if not (isinstance(state, (tuple, list)) and len(state) == 2):
         raise JaxsphError(f"scene {scene.name!r}: initial(x, Z, dtype) must return (h, q)")
-    h0, q0 = (np.asarray(v) for v in state)
+    h0, q0 = (_real(scene, f"initial(x, Z, dtype)'s {name}", v) for name, v in zip("hq", state))
     for name, v in (("h", h0), ("q", q0)):
         if v.shape != (n,):
             raise JaxsphError(f"scene {scene.name!r}: initial(x, Z, dtype) returned {name} of shape "
@@ -167,7 +176,8 @@ def setup(scene="dam-stoker", n_particles: int = DEFAULT_PARTICLES, *, scheme=DE
     dx = particles.mean_spacing
     model = make_model(particles, scheme, scene.left, scene.right, kernel=kernel,
                        max_width=max_ratio * dx, flux=flux, weights=weights, correction=correction,
-                       topography_fn=lambda x: _call_scene(scene, "topography", x), g=scene.g, dtype=dtype,
+                       topography_fn=lambda x: _real(scene, "topography(x)", _call_scene(scene, "topography", x)),
+                       g=scene.g, dtype=dtype,
                        effects=scene.effects, order=order, limiter=limiter, block=block)
     z, h0, q0 = _scene_arrays(scene, particles, dtype)
     state0 = State(jnp.asarray(h0, dtype), jnp.asarray(q0, dtype))
@@ -225,7 +235,12 @@ def run(problem: Problem, *, integrator=None, t_final=None, cfl=DEFAULT_CFL,
         max_dt=None, max_steps=DEFAULT_MAX_STEPS) -> Result:
     """Run a :class:`Problem` forward (see :func:`simulate`); ``max_dt`` defaults to the scene's,
     ``integrator`` to Euler at first order and SSP-RK3 at second
-    (:func:`jaxsph.stepping.integrators.default_integrator`)."""
+    (:func:`jaxsph.stepping.integrators.default_integrator`).
+
+    A run stopped after it started, by Ctrl-C or by an error (a negative depth, say), raises as
+    usual; the exception then carries the part it had done as ``partial_result``, a
+    :class:`Result` with ``complete=False`` (the frames saved so far and the state of the last
+    complete chunk of steps)."""
     scene = problem.scene
     integrator = resolve_integrator(integrator, problem.model.order)
     check_cfl(cfl)
@@ -238,16 +253,33 @@ def run(problem: Problem, *, integrator=None, t_final=None, cfl=DEFAULT_CFL,
     check_steady_tol(steady_tol)
     check_save_every(save_every, t_final, problem.model.n)
     check_state(problem.state0, problem.model.n, problem.model.dtype)
+    check_step_cap(problem.model.effects, problem.state0.h, dt, max_dt)
+    check_run(problem.model.effects, t_final, problem.model.dtype)
     if progress:  # a long wait with nothing on screen looks like a hang
         print(f"{scene.name}: compiling the step program ...", file=sys.stderr, flush=True)
     compile_start = time.perf_counter()
     warm_up(problem.model, problem.state0, problem.params, integrator=integrator, dt=dt)
     compile_time = time.perf_counter() - compile_start
-    out = integrate(problem.model, problem.state0, problem.params, float(t_final),
-                    integrator=integrator, cfl=cfl, dt=dt, steady_tol=steady_tol,
-                    save_every=save_every, chunk_steps=chunk_steps, progress=progress,
-                    label=scene.name, max_dt=max_dt, max_steps=max_steps)
-    model = problem.model
+    try:
+        out = integrate(problem.model, problem.state0, problem.params, float(t_final),
+                        integrator=integrator, cfl=cfl, dt=dt, steady_tol=steady_tol,
+                        save_every=save_every, chunk_steps=chunk_steps, progress=progress,
+                        label=scene.name, max_dt=max_dt, max_steps=max_steps)
+    except (KeyboardInterrupt, JaxsphError) as stop:
+        done = getattr(stop, "integration", None)
+        if done is not None:  # the run had started: keep what it did for the caller
+            stop.partial_result = _result(problem, done, integrator, compile_time, save_every,
+                                          complete=False)
+        raise
+    return _result(problem, out, integrator, compile_time, save_every)
+
+
+def _result(problem: Problem, out, integrator, compile_time: float, save_every,
+            complete: bool = True) -> Result:
+    """The :class:`Result` of a forward run's :class:`~jaxsph.stepping.driver.Integration`
+    (``complete=False``: of the part of a run done before it was interrupted or failed; its
+    frames are those saved before then, ``h``, ``q`` and ``t`` the state it had reached)."""
+    scene, model = problem.scene, problem.model
     hist_h = np.stack([f.h for f in out.frames]) if save_every else np.zeros((0, model.n))
     hist_q = np.stack([f.q for f in out.frames]) if save_every else np.zeros((0, model.n))
     return Result(
@@ -263,7 +295,7 @@ def run(problem: Problem, *, integrator=None, t_final=None, cfl=DEFAULT_CFL,
         history_h=hist_h, history_q=hist_q, scene_def=scene,
         share=None if model.scheme.share is None else problem.share(out.state),
         status=Status(*(np.asarray(v) for v in out.status)), rejected=out.rejected,
-        kernel_path=model.kernel_path.reason,
+        kernel_path=model.kernel_path.reason, complete=complete,
     )
 
 

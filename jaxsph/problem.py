@@ -21,6 +21,7 @@ import numpy as np
 from ._compat import trace_state_clean
 from ._compile import jit
 from ._errors import JaxsphError
+from .effects import check_step_cap
 from .model import Model, Params, State
 from .scenes import Scene
 from .stepping import (Rollout, as_model_arrays, check_cfl, check_dt, check_max_dt, compiled_rollout,
@@ -198,6 +199,8 @@ class Problem:
             check_dt(options["dt"])
         options.setdefault("max_dt", self.scene.max_dt)
         check_max_dt(options["max_dt"])
+        if is_concrete(self.state0.h):
+            check_step_cap(self.model.effects, self.state0.h, options.get("dt"), options["max_dt"])
         return options
 
     def rollout(self, n_steps: int, state: State | None = None, params: Params | None = None,

@@ -22,6 +22,11 @@ damping semi-implicitly in every Euler sub-step of length ``dt`` (:mod:`jaxsph.s
 
 Dividing by ``1 + dt k >= 1`` never reverses the flow and stays finite however large ``k`` gets.
 
+Two optional members: ``adds_water = True`` marks a source of water that acts on a dry, still
+bed, where the CFL rate bounds no step (:func:`check_step_cap`), and ``check_run(t_final,
+dtype)`` checks what only a run's duration can show (rain's schedule, say) before the run starts
+(:func:`check_run`).
+
 Adding an effect means adding a module with its class here and one line in :data:`EFFECTS`.
 """
 
@@ -29,6 +34,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .._errors import JaxsphError
 from ._base import EffectFields, Term
@@ -95,6 +101,27 @@ def net_dq(k, state):
     return k.dq if k.damping is None else k.dq - k.damping * state.q
 
 
+def check_step_cap(effects, h, dt, max_dt) -> None:
+    """Refuse a CFL-stepped run (``dt`` and ``max_dt`` both ``None``) of a completely dry bed
+    ``h`` when an effect adds water to it: the CFL rate of a dry, still bed is 0, so the first
+    step would cover the whole run and the water would pile up where it falls."""
+    if dt is not None or max_dt is not None or np.any(np.asarray(h) > 0):
+        return
+    sources = [getattr(e, "label", e.name) for e in effects if getattr(e, "adds_water", False)]
+    if sources:
+        raise JaxsphError(f"the bed is dry and still, so the CFL condition bounds no step while "
+                          f"{', '.join(sources)} adds water: give a step cap (Scene.max_dt, max_dt= "
+                          "or --max-dt)")
+
+
+def check_run(effects, t_final, dtype) -> None:
+    """Each effect's own check of a run to ``t_final`` (its ``check_run``, where it has one)."""
+    for e in effects:
+        check = getattr(e, "check_run", None)
+        if check is not None:
+            check(t_final, dtype)
+
+
 def describe(effects) -> str:
     """One line for listings, e.g. ``manning(n=0.033), rain``."""
     if not effects:
@@ -104,6 +131,6 @@ def describe(effects) -> str:
 
 __all__ = [
     "EFFECTS", "Chezy", "DarcyWeisbach", "EffectFields", "Manning",
-    "Rain", "Term", "check_effects", "describe", "initial_parameters", "net_dq",
+    "Rain", "Term", "check_effects", "check_run", "check_step_cap", "describe", "initial_parameters", "net_dq",
     "total_terms",
 ]

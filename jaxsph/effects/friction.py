@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import jax.numpy as jnp
+import numpy as np
 
 from .._errors import JaxsphError
 from ..schemes import DRY_DEPTH
@@ -38,7 +39,8 @@ def cube_root(h):
     then a few ulps). On XLA:CPU this is cheaper than ``jnp.cbrt`` in float64 (measured:
     ``docs/lab-notes.md``), and its gradient is that of the converged root (the Newton map is
     flat at its fixed point)."""
-    y = jnp.exp(jnp.log(h.astype(jnp.float32)) / 3.0).astype(h.dtype)
+    xp = np if isinstance(h, (np.ndarray, np.generic)) else jnp  # NumPy for host-side checks
+    y = xp.exp(xp.log(h.astype(np.float32)) / 3.0).astype(h.dtype)
     for _ in range(2):
         y = y - (y * y * y - h) / (3.0 * y * y)
     return y
@@ -69,7 +71,19 @@ class _FrictionLaw:
         return f"{self.law.lower()}({self.symbol}={getattr(self, self.symbol):g})"
 
     def parameters(self, x, dtype):
-        return jnp.asarray(getattr(self, self.symbol), dtype)
+        """The coefficient in ``dtype``, refused if the law's rate ``k`` is not finite at the
+        dry-depth floor for a unit discharge (``h = DRY_DEPTH``, ``|q| = 1`` m^2/s, ``g = 9.81``):
+        e.g. ``Chezy(1e-300)``, whose ``C^2`` is 0 in float64, would give ``0 / 0`` on still
+        water and a NaN in the first step."""
+        value = getattr(self, self.symbol)
+        one = np.dtype(dtype).type
+        with np.errstate(all="ignore"):
+            floor = self.rate(one(value), one(1.0), one(DRY_DEPTH), one(9.81))
+        if not np.isfinite(floor):
+            raise JaxsphError(f"{self.law} coefficient {self.symbol} = {value:g} is out of range in "
+                              f"{np.dtype(dtype).name}: the friction rate at the dry-depth floor "
+                              f"(h = {DRY_DEPTH:g} m, |q| = 1 m^2/s) overflows")
+        return jnp.asarray(value, dtype)
 
     def term(self, t, state, fields, coefficient):
         h = jnp.maximum(state.h, DRY_DEPTH)

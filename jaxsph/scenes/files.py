@@ -1,4 +1,5 @@
-"""Scenes from a user's Python file, and one-line errors from a user's code."""
+"""Scenes from a user's Python file (a user's code reports its errors through
+:func:`jaxsph._errors.call_user_code`)."""
 
 from __future__ import annotations
 
@@ -6,22 +7,8 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from .._errors import JaxsphError
+from .._errors import JaxsphError, call_user_code
 from .scene import Scene
-
-
-def call_user_code(where: str, fn, *args):
-    """Call a user's function; whatever it raises becomes a one-line :class:`JaxsphError` that
-    says ``where`` (a jaxsph error keeps its text behind that prefix)."""
-    try:
-        return fn(*args)
-    except JaxsphError as err:
-        raise JaxsphError(f"{where}: {err}") from None
-    except Exception as err:  # the user's code: report it in one line
-        raise JaxsphError(f"{where} failed: {type(err).__name__}: {err}") from None
-    except SystemExit as err:  # sys.exit() in a scene file or callback is not the run's exit
-        raise JaxsphError(f"{where} called sys.exit({err.code!r}); a scene file and its "
-                          "callbacks must return values, not exit") from None
 
 
 def load_scene_file(spec: str) -> Scene:

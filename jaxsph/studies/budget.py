@@ -28,7 +28,7 @@ import numpy as np
 
 from .._compile import jit
 from .._errors import JaxsphError
-from ..effects import total_terms
+from ..effects import check_step_cap, total_terms
 from ..model import Frozen
 from ..problem import check_params, check_state
 from ..space.operators import PairOperator
@@ -123,6 +123,7 @@ def water_budget(problem, n_steps: int, *, integrator=None, cfl=0.9, dt=None, ma
     check_max_dt(max_dt)
     check_state(problem.state0)
     check_params(params, model.n, model.scheme.datum_free)
+    check_step_cap(model.effects, problem.state0.h, dt, max_dt)
     dtype = model.dtype
     state0, params = as_model_arrays(model, (problem.state0, params))
     run = _budget_program(model, method, dt is not None, state0, params, jnp.asarray(n_steps, jnp.int32),

@@ -260,6 +260,62 @@ def test_bad_effects_are_refused_with_a_message(bad, message):
         bad()
 
 
+def _if_schedule(t):  # a Python if on the traced time
+    if t < 600.0:
+        return 1.0
+    return 0.0
+
+
+@pytest.mark.parametrize("effect, message", [
+    (jaxsph.Rain(1e-5, schedule=_if_schedule), r"must be traceable by JAX.*jnp\.where"),
+    (jaxsph.Rain(1e-5, schedule=lambda t: jnp.ones(3) * t), r"real number or one factor per particle \(50\), got float64 of shape \(3,\)"),
+    (jaxsph.Rain(1e-5, schedule=lambda t: t * 1j), "got complex"),
+    (jaxsph.Rain(lambda x: np.ones(3)), r"rain rate\(x\) returned shape \(3,\) for 50 particles"),
+    (jaxsph.Rain(lambda x: x.missing), r"rain rate\(x\) failed: AttributeError"),
+    (jaxsph.Chezy(1e-300), r"Chezy coefficient C = 1e-300 is out of range in float64"),
+    (jaxsph.Manning(1e200), r"Manning coefficient n = 1e\+200 is out of range"),
+])
+def test_effects_that_cannot_run_are_refused_at_setup(effect, message):
+    """issue 33: these gave a TracerBoolConversionError, a broadcasting traceback, or (Chezy
+    with ``C^2 = 0``) a NaN in step 1 reported as "the scheme itself broke down"."""
+    with pytest.raises(jaxsph.JaxsphError, match=message):
+        jaxsph.setup(with_effects("dam-stoker", effect), 50)
+
+
+def test_a_friction_coefficient_is_checked_in_the_problems_dtype():
+    assert float(jaxsph.setup(with_effects("dam-stoker", jaxsph.Chezy(1e-140)), 50).params.effects[0]) == 1e-140
+    with pytest.raises(jaxsph.JaxsphError, match="out of range in float32"):
+        jaxsph.setup(with_effects("dam-stoker", jaxsph.Chezy(1e-15)), 50, dtype="float32")
+
+
+def _dry_slope(x, Z, dtype):
+    return np.zeros_like(x, dtype=dtype), np.zeros_like(x, dtype=dtype)
+
+
+def test_rain_on_a_dry_bed_needs_a_step_cap():
+    """issue 33: without ``max_dt`` the CFL rate of a dry, still bed is 0 and the whole run was
+    one step (all the rain piled up where it fell). Every driver refuses it; with a cap, or on
+    a wet bed, it runs."""
+    scene = dataclasses.replace(jaxsph.get_scene("rain-plane"), max_dt=None, t_final=20.0)
+    p = jaxsph.setup(scene, 40)
+    for call in (lambda: jaxsph.run(p), lambda: p.rollout(5), lambda: jaxsph.water_budget(p, 5)):
+        with pytest.raises(jaxsph.JaxsphError, match=r"dry and still.*rain\(R=5e-05\) adds water.*max_dt"):
+            call()
+    r = jaxsph.run(p, max_dt=1.0)
+    assert r.steps >= 20 and r.h.max() > 0
+    assert p.rollout(3, dt=0.5).state.h.max() > 0  # a fixed step is a cap too
+
+
+def test_a_negative_rain_schedule_is_refused_before_the_run():
+    """issue 33: it gave "the depth became negative ... lower the CFL number"."""
+    scene = with_effects("rain-plane", jaxsph.Rain(5e-5, schedule=lambda t: jnp.where(t < 5.0, 1.0, -0.5)),
+                         t_final=20.0)
+    with pytest.raises(jaxsph.JaxsphError, match=r"rain schedule\(t\) is -0.5 at t = 5: the factor must be"):
+        jaxsph.simulate(scene, 40)
+    ok = with_effects("rain-plane", jaxsph.Rain(5e-5, schedule=lambda t: jnp.where(t < 5.0, 1.0, 0.0)), t_final=20.0)
+    assert jaxsph.simulate(ok, 40).h.max() > 0
+
+
 def test_params_without_effect_entries_use_the_declared_coefficients():
     p = jaxsph.setup("macdonald-sub", 60)
     assert float(p.params.effects[0]) == 0.033
