@@ -64,7 +64,7 @@ def _listing() -> str:
                                              for name, v in VARIANTS.items()))
     lines.append("wb kernel:    " + ("compiled (jaxsph.schemes.wb_kernel: first order, HLL, CPU)"
                                      if wb_kernel.available()
-                                     else "not built (no C++ compiler at install): wb runs its XLA code"))
+                                     else f"not used ({wb_kernel.unavailable_reason()}); wb runs its XLA code"))
     lines.append("effects:      " + ", ".join(f"jaxsph.{e}" for e in EFFECTS)
                  + "   (values in Scene.effects)")
     return "\n".join(lines)
@@ -111,6 +111,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default=None,
                      help="write x, h, q, Z, t to FILE.npz (.npz is appended when missing; an "
                           "existing folder gets SCENE-SCHEME.npz inside it)")
+    run.add_argument("--save-partial", action="store_true",
+                     help="if the run is interrupted (Ctrl-C) or fails after it started, write what it "
+                          "had done to --out (complete = False in the file: the frames saved so far, "
+                          "h and q at the time it had reached)")
     run.add_argument("--plot", default=None,
                      help="write a profile plot to FILE (format from the extension, .png when "
                           "there is none; an existing folder gets SCENE-SCHEME.png inside it)")
@@ -220,13 +224,23 @@ def _run(args) -> None:
     stem = re.sub(r"[^\w.-]", "_", f"{scene.name}-{args.scheme}")
     out = _output_file("--out", args.out, stem, ".npz")
     plot = _output_file("--plot", args.plot, stem, ".png")
-    r = simulate(scene, args.particles, scheme=args.scheme, integrator=args.integrator,
-                 kernel=args.kernel, ratio=args.ratio, jitter=args.jitter, seed=args.seed,
-                 t_final=args.t_final, cfl=args.cfl, flux=args.flux, steady_tol=args.steady_tol,
-                 save_every=args.save_every, progress=not args.quiet, dtype=args.dtype,
-                 max_dt=args.max_dt, weights=args.weights, order=args.order, limiter=args.limiter,
-                 block=_block(args.block),
-                 **({} if args.max_steps is None else {"max_steps": args.max_steps}))
+    if args.save_partial and out is None:
+        raise JaxsphError("--save-partial writes to --out: give --out FILE too")
+    try:
+        r = simulate(scene, args.particles, scheme=args.scheme, integrator=args.integrator,
+                     kernel=args.kernel, ratio=args.ratio, jitter=args.jitter, seed=args.seed,
+                     t_final=args.t_final, cfl=args.cfl, flux=args.flux, steady_tol=args.steady_tol,
+                     save_every=args.save_every, progress=not args.quiet, dtype=args.dtype,
+                     max_dt=args.max_dt, weights=args.weights, order=args.order, limiter=args.limiter,
+                     block=_block(args.block),
+                     **({} if args.max_steps is None else {"max_steps": args.max_steps}))
+    except (KeyboardInterrupt, JaxsphError) as stop:
+        partial = getattr(stop, "partial_result", None)
+        if args.save_partial and partial is not None:
+            partial.save_npz(out)
+            print(f"jaxsph: wrote the run's part up to t = {partial.t:.6g} s ({partial.steps} steps, "
+                  f"{len(partial.times)} frames) to {out}", file=sys.stderr)
+        raise
     status = ""
     if r.converged is not None:
         state = "steady" if r.converged else "NOT steady (maximum time reached)"

@@ -48,6 +48,7 @@ class Result:
     status: Status | None = None  # the run's status (only non-fatal flags: a failed run raises)
     rejected: int = 0  # CFL steps retried because a later stage broke the CFL condition
     kernel_path: str = ""  # where the scheme's forward tendency ran (Model.kernel_path.reason)
+    complete: bool = True  # False: the part of a run done before Ctrl-C or an error stopped it
 
     @property
     def n(self) -> int:
@@ -134,4 +135,5 @@ class Result:
             weights=self.weights, order=np.int64(self.order), limiter=str(self.limiter),
             ratio=np.float64(self.ratio), jitter=np.float64(self.jitter),
             effects=describe(self.scene_spec.effects), kernel_path=self.kernel_path,
+            complete=np.bool_(self.complete),
         )

@@ -331,6 +331,49 @@ def test_sigint_during_a_long_run_leaves_the_previous_output(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.npz"]
 
 
+def test_save_partial_keeps_an_interrupted_run(tmp_path):
+    """issue 33: with ``--save-partial``, SIGINT during a long ``--save-every`` run writes what the
+    run had done: a loadable file marked ``complete = False`` whose frames and time agree."""
+    import signal
+    import time
+
+    out = tmp_path / "part.npz"
+    proc = subprocess.Popen([sys.executable, "-m", "jaxsph", "run", "dam-stoker", "--particles", "2000",
+                             "--t-final", "1e4", "--save-every", "0.5", "--max-steps", "100000000",
+                             "--out", str(out), "--quiet", "--save-partial"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cli_env())
+    time.sleep(12)  # past start-up and compiling, some frames into the run
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    lines = stderr.strip().splitlines()
+    assert lines[-1] == "jaxsph: interrupted" and "wrote the run's part up to t = " in lines[-2], stderr
+    assert "Traceback" not in stderr
+    saved = np.load(out)
+    assert not bool(saved["complete"])
+    times = saved["times"]
+    assert 0 < float(saved["t"]) < 1e4 and len(times) >= 2 and times[-1] <= float(saved["t"])
+    assert np.allclose(times, 0.5 * np.arange(len(times)), rtol=0, atol=1e-12)
+    assert saved["history_h"].shape == (len(times), 2000) and np.all(np.isfinite(saved["h"]))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["part.npz"]
+
+
+def test_save_partial_needs_out_and_a_failed_run_keeps_its_part(tmp_path, capsys):
+    """``--save-partial`` without ``--out`` is refused before the run; a run that fails mid-way
+    (here refused after its first chunk of steps: too many steps to go) writes its part."""
+    assert main(["run", "dam-stoker", "--particles", "40", "--save-partial", "--quiet"]) == 2
+    assert "--save-partial writes to --out" in capsys.readouterr().err
+    out = tmp_path / "failed.npz"
+    assert main(["run", "dam-stoker", "--particles", "40", "--save-partial", "--quiet", "--out", str(out),
+                 "--save-every", "0.001", "--t-final", "1", "--max-steps", "40"]) == 2
+    err = capsys.readouterr().err
+    assert "wrote the run's part up to t = " in err and "jaxsph: error:" in err.splitlines()[-1]
+    saved = np.load(out)
+    assert not bool(saved["complete"]) and float(saved["t"]) < 1.0
+    assert np.all(saved["h"] >= 0) and np.all(np.isfinite(saved["h"]))
+
+
 def test_demo_refuses_a_file_as_its_folder_and_a_size_that_does_not_fit(tmp_path, capsys):
     """issue 33: ``demo --out`` onto a file failed with ``[Errno 17]`` and exit 1; ``--particles
     1000000000`` left an empty folder behind."""

@@ -132,6 +132,36 @@ def test_cli_hang_prone_inputs_end_in_one_line(extra):
     one_error_line(proc.stderr)
 
 
+def test_a_steady_run_with_a_step_far_too_short_is_refused_after_its_first_chunk(capsys):
+    """issue 33: ``--cfl 1e-6`` on a steady scene ran until the 10^7-step limit (about 8 minutes
+    at N = 400) where an unsteady scene was refused after its first chunk."""
+    assert main(["run", "bump-subcritical", "--particles", "60", "--cfl", "1e-6", "--quiet"]) == 2
+    err = one_error_line(capsys.readouterr().err)
+    assert "even 1% of this steady run's maximum time (t = 10 of 1000)" in err and "max_steps" in err
+
+
+def _scene_returning(**callbacks):
+    base = dict(topography=lambda x: 0.0 * x, initial=lambda x, Z, dtype: (np.ones_like(x), np.zeros_like(x)))
+    base.update(callbacks)
+    return jaxsph.Scene(name="odd", description="", domain=(0.0, 1.0), left=jaxsph.Wall(),
+                        right=jaxsph.Wall(), kind="unsteady", t_final=0.1, **base)
+
+
+@pytest.mark.parametrize("callbacks, message", [
+    ({"initial": lambda x, Z, dtype: (np.array(["a"] * len(x)), np.zeros_like(x))},
+     r"initial\(x, Z, dtype\)'s h must be real numbers, got <U1 values"),
+    ({"initial": lambda x, Z, dtype: (np.ones_like(x), np.zeros_like(x) + 1j)},
+     r"initial\(x, Z, dtype\)'s q must be real numbers, got complex128 values"),
+    ({"topography": lambda x: x * 0 + 1j}, r"topography\(x\) must be real numbers, got complex128"),
+    ({"initial": lambda x, Z, dtype: (np.array([None] * len(x)), np.zeros_like(x))}, "got object values"),
+])
+def test_scene_callbacks_must_return_real_numbers(callbacks, message):
+    """issue 33: strings gave a NumPy traceback, complex values were cast to real with only
+    NumPy's ComplexWarning."""
+    with pytest.raises(JaxsphError, match=message):
+        jaxsph.setup(_scene_returning(**callbacks), 20)
+
+
 def _no_unbuffered_env():
     """The environment without PYTHONUNBUFFERED: stdout to a pipe is then block-buffered, so
     the listing is written by the final flush, where the broken pipe used to escape."""

@@ -219,17 +219,28 @@ def check_t_final(t_final, dtype) -> float:
     return t_final
 
 
+#: a steady run is refused when even this fraction of its maximum time would take more than
+#: ``max_steps`` steps (built-in steady scenes converge well within 10 % of theirs)
+STEADY_FRACTION = 0.01
+
+
 def _check_step_budget(steps: int, t_now: float, t_final: float, max_steps: int, steady: bool) -> None:
     """Refuse a run that will not end in ``max_steps`` steps: after ``steps`` steps to ``t_now``
-    a run to ``t_final`` at the same mean step needs ``steps * t_final / t_now`` (a steady
-    run may stop earlier, so only the steps actually taken count there)."""
-    if steady or steps == 0 or t_now <= 0:
+    a run to ``t_final`` at the same mean step needs ``steps * t_final / t_now``. A steady run
+    stops at its steady state or at ``t_final``, its maximum time, and may converge long before
+    it: it is refused when even ``STEADY_FRACTION`` of ``t_final`` is out of reach. So a step far
+    too short for the scene (``--cfl 1e-6``) is refused after the first chunk, not after
+    ``max_steps`` steps."""
+    if steps == 0 or t_now <= 0:
         return
-    needed = steps * (t_final / t_now)
+    goal = STEADY_FRACTION * t_final if steady else t_final
+    needed = steps * (goal / t_now)
     if needed > max_steps:
-        raise JaxsphError(f"reaching t = {t_final:.6g} would take about {needed:.2g} steps at the "
-                          f"present mean step ({t_now / steps:.3g} s), more than max_steps = "
-                          f"{max_steps}; shorten the run or raise max_steps")
+        what = (f"even {STEADY_FRACTION:.0%} of this steady run's maximum time (t = {goal:.6g} of "
+                f"{t_final:.6g})" if steady else f"t = {t_final:.6g}")
+        raise JaxsphError(f"reaching {what} would take about {needed:.2g} steps at the present mean "
+                          f"step ({t_now / steps:.3g} s), more than max_steps = {max_steps}; "
+                          "shorten the run, raise the step (CFL number) or raise max_steps")
 
 
 def integrate(model: Model, state: State, params: Params, t_final: float, *, integrator="euler",
@@ -242,6 +253,10 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
     (:mod:`jaxsph.stepping.status`: negative depth, non-finite values, kernel out of range, no time
     progress) and raises one :class:`~jaxsph.JaxsphError` naming it, the step and the time; a
     run that would need more than ``max_steps`` steps is refused after its first chunk.
+
+    A run stopped by Ctrl-C (``KeyboardInterrupt``) or by a :class:`~jaxsph.JaxsphError` after
+    it started carries what it had done as the exception's ``integration`` attribute: the
+    state after the last complete, healthy chunk of steps and the frames saved before it.
     """
     cfl = check_cfl(cfl)
     dtype = model.dtype
@@ -271,36 +286,48 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
     loop = _start(model, state, params)
     _raise_for(loop, dt is not None)
     times, frames = [0.0], [State(np.asarray(state.h), np.asarray(state.q))]
-    with Progress(t_final, label=label, enabled=progress) as bar:
-        start = time.perf_counter()
-        done = False
-        for t_stop in stops:
-            while True:
-                steps_before = int(loop.steps)
-                if steps_before >= max_steps:
-                    raise JaxsphError(f"the run took max_steps = {max_steps} steps and reached only "
-                                      f"t = {float(loop.t):.6g} of {t_final:.6g}; raise max_steps or "
-                                      "shorten the run")
-                chunk = min(chunk_steps, max_steps - steps_before)
-                loop = _call_advance(model, integrator, dt, params, loop, t_stop, tol, chunk, cfl, max_dt)
-                _wait(loop)
-                _raise_for(loop, dt is not None)
-                t_now = float(loop.t)
-                if int(loop.steps) == steps_before and t_now < t_stop and not float(loop.residual) <= tol:
-                    raise JaxsphError(f"the run stalled at t = {t_now:.6g}: the steady-state residual is "
-                                      f"{float(loop.residual)} (not a number?)")
-                bar.update(t_now, int(loop.steps), float(loop.residual) if steady_tol else None)
-                if float(loop.residual) <= tol:
-                    done = True
+    start = time.perf_counter()
+    last = loop  # the latest loop state known complete and healthy
+    try:
+        with Progress(t_final, label=label, enabled=progress) as bar:
+            done = False
+            for t_stop in stops:
+                while True:
+                    steps_before = int(loop.steps)
+                    if steps_before >= max_steps:
+                        raise JaxsphError(f"the run took max_steps = {max_steps} steps and reached only "
+                                          f"t = {float(loop.t):.6g} of {t_final:.6g}; raise max_steps or "
+                                          "shorten the run")
+                    chunk = min(chunk_steps, max_steps - steps_before)
+                    loop = _call_advance(model, integrator, dt, params, loop, t_stop, tol, chunk, cfl, max_dt)
+                    _wait(loop)
+                    _raise_for(loop, dt is not None)
+                    t_now = float(loop.t)
+                    if int(loop.steps) == steps_before and t_now < t_stop and not float(loop.residual) <= tol:
+                        raise JaxsphError(f"the run stalled at t = {t_now:.6g}: the steady-state residual is "
+                                          f"{float(loop.residual)} (not a number?)")
+                    last = loop
+                    bar.update(t_now, int(loop.steps), float(loop.residual) if steady_tol else None)
+                    if float(loop.residual) <= tol:
+                        done = True
+                        break
+                    if t_now >= t_stop:
+                        break
+                    _check_step_budget(int(loop.steps), t_now, t_final, max_steps, steady_tol is not None)
+                times.append(t_now)
+                frames.append(State(np.asarray(loop.state.h), np.asarray(loop.state.q)))
+                if done:
                     break
-                if t_now >= t_stop:
-                    break
-                _check_step_budget(int(loop.steps), t_now, t_final, max_steps, steady_tol is not None)
-            times.append(t_now)
-            frames.append(State(np.asarray(loop.state.h), np.asarray(loop.state.q)))
-            if done:
-                break
-    wall = time.perf_counter() - start
+    except (KeyboardInterrupt, JaxsphError) as stop:
+        # what was done before the interruption or failure, for a caller that keeps it
+        # (``jaxsph run --save-partial``): the last healthy chunk and the frames saved so far
+        stop.integration = _integration(last, times, frames, time.perf_counter() - start, steady_tol, tol)
+        raise
+    return _integration(loop, times, frames, time.perf_counter() - start, steady_tol, tol)
+
+
+def _integration(loop: _Loop, times, frames, wall: float, steady_tol, tol) -> Integration:
+    """The :class:`Integration` of a loop state and the frames saved up to it."""
     res = float(loop.residual)
     return Integration(
         state=loop.state,
@@ -309,7 +336,7 @@ def integrate(model: Model, state: State, params: Params, t_final: float, *, int
         residual=res,
         converged=None if steady_tol is None else bool(res <= tol),
         times=np.asarray(times),
-        frames=frames,
+        frames=list(frames),
         wall_time=wall,
         status=loop.status,
         rejected=int(loop.rejected),

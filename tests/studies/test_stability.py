@@ -111,6 +111,19 @@ def test_study_errors_are_one_line(argv, message, capsys):
     assert message in err and err.count("\n") == 1
 
 
+@FULL  # about 25 s: the run retries its steps 114 147 times before it stops
+def test_the_known_failure_still_fails_as_the_readme_says():
+    """The README (and the study's output) say ``poster`` with SSP-RK3 on the dam onto the cliff
+    gains energy and does not reach t = 20, and that Euler and SSP-RK2 pass: checked, so the
+    claim goes stale loudly (issue 33 reported it stale; at the study's 200 particles it holds)."""
+    case = next(c for c in stability.CASES if c.name == "dam-cliff")
+    (scheme, integrator, _), = case.known_failures
+    row = run_case(case, scheme, integrator)
+    assert not row.passed and row.t < case.t_final and row.energy_rel_change > 1.0 and row.min_h >= 0
+    for other in ("euler", "ssprk2"):
+        assert run_case(case, scheme, other).passed
+
+
 def test_known_failures_are_not_run_but_listed():
     """The default plan leaves out the baseline runs known to fail, and the summary names them
     with the reason (so a run that is not made is not silently a pass)."""
