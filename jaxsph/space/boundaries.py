@@ -15,12 +15,24 @@ condition       depth ``h_g``             discharge ``q_g``                  top
 wall            ``h_src``                 ``-q_src``                         ``Z_src``
 periodic        ``h_src``                 ``q_src``                          ``Z_src``
 transmissive    ``h_src``                 ``q_src``                          scene ``Z(x_g)``
-inflow ``q_in`` ``h_src`` (``h_in`` if    ``q_in``                           scene ``Z(x_g)``
-                given: supercritical)
+inflow ``q_in`` ``h_src`` while the edge  ``q_in``                           scene ``Z(x_g)``
+                particle is subcritical;
+                ``h_in`` if given, else
+                ``h_c`` (critical depth)
+                while it is dry or
+                supercritical inwards
 outflow ``h_o`` ``h_o`` (``h_src`` if the ``q_src``                          scene ``Z(x_g)``
                 edge particle is
                 supercritical)
 =============== ========================= ================================== ===============
+
+Open boundaries impose as many conditions as characteristics enter the domain, judged by the
+edge particle's Froude number: one at a subcritical inflow (the discharge), two at a dry or
+supercritical one (depth and discharge; without a given depth the critical depth
+``h_c = (q_in^2/g)^(1/3)``, the least-energy state that carries ``q_in``: its slow wave
+``u - c`` is 0, so the HLL flux from the ghost is then ``q_in`` exactly), one at a subcritical
+outflow (the depth), none at a supercritical outflow. Discharges are never mirrored: an inflow
+into the domain is ``q_in > 0`` at the left end and ``q_in < 0`` at the right.
 
 Second order (:mod:`jaxsph.space.reconstruction`) also needs the ghosts' slopes: ``slope_parity``
 ``(even, odd)`` multiplies the source particle's slopes of ``h``, ``H`` (even) and ``u`` (odd):
@@ -105,9 +117,25 @@ class Transmissive:
 
 @dataclass(frozen=True)
 class Inflow:
-    """Imposed discharge ``q_in``; depth from the interior (subcritical inflow), or imposed as
-    well with ``depth=h_in`` (a supercritical inflow needs both, since both characteristics
-    enter the domain)."""
+    """Imposed discharge ``q_in`` into the domain (``q_in > 0`` at the left end, ``< 0`` at the
+    right: discharges are never mirrored); how many conditions are imposed follows the
+    characteristics at the edge particle, as at :class:`Outflow`.
+
+    * Edge subcritical: one characteristic enters, so ``q_in`` alone is imposed and the ghost
+      depth is the interior source's, ``h_src`` (a given ``depth`` is not imposed then: a
+      supercritical state held against deep still water lets far less than ``q_in`` in, or
+      water out).
+    * Edge dry, or supercritical in the direction of ``q_in``: both characteristics enter and a
+      depth is imposed as well: ``depth=h_in`` where given, else the critical depth
+      ``h_c = (q_in^2 / g)^(1/3)``, the least-energy state that carries ``q_in``. It enters at
+      Froude 1: its slow wave ``u - c`` is 0, so against a dry or supercritical interior the
+      HLL flux from the ghost is ``q_in`` exactly. (``h_c`` itself, not ``max(h_src, h_c)``: a deeper
+      source would make the ghost subcritical, and the flux would then mix in the interior's.)
+    * Edge supercritical out of the domain: no characteristic enters and nothing can be
+      imposed; treated as subcritical (``h_src``, ``q_in``).
+
+    ``Inflow(0)`` without a depth is ``(h_src, 0)`` in every case.
+    """
 
     discharge: float
     depth: float | None = None
@@ -120,9 +148,19 @@ class Inflow:
         if self.depth is not None:
             object.__setattr__(self, "depth", _positive_depth("inflow", self.depth))
 
+    def _entry_depth(self, g) -> float:
+        """The depth imposed where both characteristics enter: ``depth``, else the critical depth
+        of the discharge (a Python float: no cube root in the traced program)."""
+        if self.depth is not None:
+            return self.depth
+        return (self.discharge * self.discharge / g) ** (1.0 / 3.0)
+
     def ghost(self, h_src, q_src, h_edge, q_edge, g):
-        h = h_src if self.depth is None else jnp.full_like(h_src, self.depth)
-        return h, jnp.full_like(q_src, self.discharge)
+        q = jnp.full_like(q_src, self.discharge)
+        if self.depth is None and self.discharge == 0.0:
+            return h_src, q
+        both = (h_edge <= 0) | (_supercritical(h_edge, q_edge, g) & (q_edge * self.discharge >= 0))
+        return jnp.where(both, jnp.asarray(self._entry_depth(g), h_src.dtype), h_src), q
 
 
 @dataclass(frozen=True)

@@ -102,8 +102,11 @@ def test_thacker_one_period_is_close_to_exact():
 
 def test_supercritical_inflow_imposes_depth_and_discharge():
     bc = jaxsph.Inflow(2.5, depth=0.7)
-    h, q = bc.ghost(jnp.ones(3), jnp.zeros(3), 1.0, 0.0, G)
+    h, q = bc.ghost(jnp.ones(3), jnp.zeros(3), 0.7, 2.5, G)  # a supercritical edge (Fr 1.36)
     np.testing.assert_array_equal(h, 0.7)
+    np.testing.assert_array_equal(q, 2.5)
+    h, q = bc.ghost(jnp.ones(3), jnp.zeros(3), 1.0, 0.0, G)  # subcritical: only q is imposed
+    np.testing.assert_array_equal(h, 1.0)
     np.testing.assert_array_equal(q, 2.5)
     h, q = jaxsph.Inflow(2.5).ghost(jnp.ones(3), jnp.zeros(3), 1.0, 0.0, G)
     np.testing.assert_array_equal(h, 1.0)
