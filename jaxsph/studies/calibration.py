@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Callable, NamedTuple, Sequence
@@ -34,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._compile import jit
-from .._errors import JaxsphError, real_number
+from .._errors import JaxsphError, JaxsphWarning, real_number
 from .._progress import Progress
 from .._static import ByIdentity, is_hashable, static, unwrap
 from ..model import Model, Params, State
@@ -43,9 +44,11 @@ from ..scenes import Scene
 from ..stepping import (as_model_arrays, check_checkpoint, check_dt, ensemble_rollout, is_concrete,
                         rollout)
 from ..stepping.integrators import resolve_integrator
+from ..stepping.status import CFL_ABOVE_ONE, KERNEL_OVER_CAPACITY, KERNEL_TOO_NARROW
+from ..stepping.step import check_cfl
 from .fits import (Bump, EffectCoefficient, InitialDepth, KernelWidth, LakeAtRest, Layout, Topography,
-                   bump_profile, candidate, lake_at_rest, make_layout, named_values, split_values,
-                   width_range)
+                   bridging_width, bump_profile, candidate, lake_at_rest, make_layout, named_values,
+                   split_values, width_range)
 from .observations import (QUANTITIES, FinalState, Gauges, Snapshots, check_observations, check_times,
                            gauge_matrix, observation_steps)
 
@@ -116,6 +119,20 @@ def make_loss(problem, fits, observations, *, dt: float, initial=None, integrato
     """The loss ``J(values)`` of :func:`calibrate` (physical values concatenated), its layout and
     starting values, and the number of steps; pure and differentiable. ``integrator``: the
     model order's default when ``None`` (Euler at first order, SSP-RK3 at second)."""
+    loss_and_health, layout, start, n_steps = _loss_and_health(
+        problem, fits, observations, dt=dt, initial=initial, integrator=integrator,
+        checkpoint=checkpoint)
+
+    def loss(values):
+        return loss_and_health(values)[0]
+
+    return loss, layout, start, n_steps
+
+
+def _loss_and_health(problem, fits, observations, *, dt, initial, integrator, checkpoint):
+    """:func:`make_loss` with the rollout's health next to the loss: ``values -> (J, (status,
+    max_courant))`` (the :class:`~jaxsph.stepping.status.Status` and largest CFL number of the
+    run), so that :func:`calibrate` can name what went wrong."""
     integrator = resolve_integrator(integrator, problem.model.order)
     if not observations:
         raise JaxsphError("calibrate needs at least one observation")
@@ -147,7 +164,7 @@ def make_loss(problem, fits, observations, *, dt: float, initial=None, integrato
             total = total + obs.weight * jnp.mean(misfit ** 2)
         for f, v in zip(layout.fits, split_values(layout, values)):
             total = total + f.penalty(v, problem)
-        return total
+        return total, (out.status, out.max_courant)
 
     return loss, layout, start, n_steps
 
@@ -169,8 +186,16 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
     at most ``tol``. ``integrator`` (default: Euler at first order, SSP-RK3 at second) and
     ``checkpoint`` go to the rollout (``checkpoint``: nested
     levels, see :func:`jaxsph.stepping.nested_scan`; each observation interval is one
-    checkpointed chunk). The status of each rollout is not raised inside the optimisation; a
-    non-finite loss or gradient stops it with a :class:`~jaxsph.JaxsphError`.
+    checkpointed chunk).
+
+    Bad input is refused before anything compiles (each fit's start, scale and box; each
+    observation's times, gauge positions, weight and values; a ``cfl`` above 1), and a given
+    ``dt`` above the CFL limit of the starting candidate (``dt * max rate > 1``) is refused
+    with the largest admissible step. Each rollout's status is read after every iteration: a
+    kernel width the fit moved below the bridging limit (or past the neighbourhood's capacity)
+    stops it with a :class:`~jaxsph.JaxsphError` saying so, a CFL number above 1 warns once
+    (:class:`~jaxsph.JaxsphWarning`), and a non-finite loss or gradient stops it, naming the
+    run's failure where the status has one.
     """
     if isinstance(iterations, bool) or int(iterations) != iterations or iterations < 0:
         raise JaxsphError(f"iterations must be a non-negative whole number, got {iterations!r}")
@@ -181,34 +206,44 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
     if optimizer is None:  # the default optax.adam(learning_rate)
         real_number(learning_rate, "learning_rate", above=0)
     real_number(tol, "tol (the loss at which the fit stops)", at_least=0)
+    # every input check before anything compiles: the fits (starts, scales, boxes), then the
+    # observations (times, positions, weights, values)
     layout, start = make_layout(problem, fit)
     check_times(observations)
+    check_observations(problem, observations)
     if dt is None:
-        params0, state0 = candidate(problem, layout, jnp.asarray(start), initial)
+        check_cfl(real_number(cfl, "cfl"))  # a CFL number above 1: a step above the CFL limit
+    params0, state0 = candidate(problem, layout, jnp.asarray(start), initial)
+    given = dt is not None
+    if not given:
         dt = fixed_step(problem, observations, cfl, state0, params0)
-    loss, layout, start, n_steps = make_loss(problem, fit, observations, dt=dt, initial=initial,
-                                             integrator=integrator, checkpoint=checkpoint)
+    loss_and_health, layout, start, n_steps = _loss_and_health(
+        problem, fit, observations, dt=dt, initial=initial, integrator=integrator,
+        checkpoint=checkpoint)
+    if given:  # (the CFL step is below the limit)
+        _check_cfl_limit(problem, observations, float(dt), state0, params0)
     scales = jnp.asarray(layout.scales)
     lower, upper = jnp.asarray(layout.lower / layout.scales), jnp.asarray(layout.upper / layout.scales)
 
     def scaled_loss(v):
-        return loss(v * scales)
+        return loss_and_health(v * scales)
+
+    def loss(values):
+        return loss_and_health(values)[0]
 
     import optax  # imported here: importing jaxsph stays light for the command line
 
-    value_and_grad = jit(jax.value_and_grad(scaled_loss))
+    value_and_grad = jit(jax.value_and_grad(scaled_loss, has_aux=True))
     optimizer = optax.adam(learning_rate) if optimizer is None else optimizer
     v = jnp.asarray(start) / scales
     opt_state = optimizer.init(v)
     history = []
+    health = _Health(problem, layout, float(dt))
     with Progress(iterations, label="calibrate", enabled=progress, unit="iterations") as bar:
         for it in range(int(iterations)):
-            value, grad = value_and_grad(v)
+            (value, run), grad = value_and_grad(v)
             value, gnorm = float(value), float(jnp.linalg.norm(grad))
-            if not (math.isfinite(value) and math.isfinite(gnorm)):
-                raise JaxsphError(f"calibration iteration {it}: the loss or its gradient is not finite "
-                                  f"(loss {value}, |grad| {gnorm}); lower the step (cfl or dt) or "
-                                  "tighten the bounds")
+            health.check(f"calibration iteration {it}", run, np.asarray(v * scales), value, gnorm)
             history.append(Iteration(value, gnorm, named_values(layout, np.asarray(v * scales))))
             bar.update(it + 1, it + 1)
             if value <= tol:
@@ -217,14 +252,75 @@ def calibrate(problem, fit: Sequence, observations: Sequence, *, iterations: int
             v = jnp.clip(optax.apply_updates(v, updates), lower, upper)
     # the loss at the last values from the program already compiled (its gradient is dropped):
     # one more run costs less than compiling the forward loss on its own
-    final = float(value_and_grad(v)[0])
-    if not math.isfinite(final):
-        raise JaxsphError(f"calibration: the loss after the last update is not finite ({final}); "
-                          "lower the step (cfl or dt) or tighten the bounds")
+    (final, run), _ = value_and_grad(v)
+    final = float(final)
+    health.check("calibration: after the last update", run, np.asarray(v * scales), final)
     values = np.asarray(v * scales)
     params, state0 = candidate(problem, layout, jnp.asarray(values), initial)
     return Calibration(named_values(layout, values), params, state0, history, final, float(dt), n_steps,
                        history[0].loss if history else final, loss)
+
+
+def _check_cfl_limit(problem, observations, dt: float, state0: State, params0: Params) -> None:
+    """Refuse a fixed ``dt`` above the CFL limit of the starting candidate, ``dt * max rate >
+    1`` (beyond rounding): the rollout's status would only note it (``CFL_ABOVE_ONE`` is not
+    fatal) and the fit would run on a step without the positivity guarantee."""
+    rate = float(np.max(problem.tendency(state0, params0).rate))
+    courant = dt * rate
+    if not courant > 1 + 16 * float(np.finfo(problem.model.dtype).eps):
+        return
+    try:  # the largest admissible step that also divides the observation times
+        dividing = f" ({fixed_step(problem, observations, 1.0, state0, params0):.6g} s divides the " \
+                   "observation times)"
+    except JaxsphError:
+        dividing = ""
+    raise JaxsphError(f"the fixed step dt = {dt:.6g} s is above the CFL limit of the starting state "
+                      f"(CFL number dt * max rate = {courant:.4g} > 1): the largest admissible dt is "
+                      f"{1.0 / rate:.6g} s{dividing}; pass a shorter dt or leave dt out (a CFL step)")
+
+
+class _Health:
+    """What :func:`calibrate` checks after each run of the loss: a kernel width the fit walked out
+    of the model's range (an error naming it), a CFL number above 1 (a warning, once), and a
+    loss or gradient that is not finite (an error naming the run's failure where it has one)."""
+
+    def __init__(self, problem, layout: Layout, dt: float):
+        self.problem, self.layout, self.dt = problem, layout, dt
+        self.warned = False
+
+    def _width(self, values) -> str:
+        """`` l = ...`` of a fitted kernel width at ``values`` (empty if the width is not fitted)."""
+        widths = [float(v) for f, v in zip(self.layout.fits, split_values(self.layout, values))
+                  if isinstance(f, KernelWidth)]
+        return f" l = {widths[0]:.6g} m" if widths else ""
+
+    def check(self, where: str, run, values, loss: float, gnorm: float = 0.0) -> None:
+        status, top = run
+        flags = int(status.flags)
+        if flags & KERNEL_TOO_NARROW:
+            limit = bridging_width(self.problem)
+            raise JaxsphError(f"{where}: the fit moved the kernel width{self._width(values)} to or "
+                              f"below the bridging limit l = {limit:.6g} m (l/dx = "
+                              f"{limit / self.problem.dx:.4g}), where the kernel no longer reaches "
+                              "the neighbouring particle: keep KernelWidth(lower) above it (the "
+                              "default box does)")
+        if flags & KERNEL_OVER_CAPACITY:
+            raise JaxsphError(f"{where}: the fit moved the kernel width{self._width(values)} past "
+                              "the neighbourhood's capacity: lower KernelWidth(upper) (the default "
+                              "box stays inside) or rebuild the problem with a larger max_ratio")
+        if flags & CFL_ABOVE_ONE and not self.warned:
+            self.warned = True
+            top = float(top)
+            warnings.warn(f"{where}: the fixed step dt = {self.dt:.6g} s is above the CFL limit at "
+                          f"these values (CFL number up to {top:.4g}; steps up to "
+                          f"{self.dt / top:.6g} s are admissible), so the depth may turn negative; "
+                          "pass a shorter dt or tighten the bounds", JaxsphWarning, stacklevel=3)
+        if math.isfinite(loss) and math.isfinite(gnorm):
+            return
+        what = f"the loss or its gradient is not finite (loss {loss}, |grad| {gnorm})"
+        if not status.ok:
+            raise JaxsphError(f"{where}: {what}: the run failed: {status.describe()}")
+        raise JaxsphError(f"{where}: {what}; lower the step (cfl or dt) or tighten the bounds")
 
 
 def ensemble(problem, fit: Sequence, batch, n_steps: int, *, dt: float, initial: Callable | None = None,

@@ -34,22 +34,40 @@ def _edge_ghosts(problem, z):
     return (z_left + (z[0] - z0[0]), z_right + (z[-1] - z0[-1]))
 
 
-def _per_particle(values, problem, what: str) -> np.ndarray:
-    """``values`` (one number, or one per interior particle) as a float64 array of ``n`` values;
-    one :class:`JaxsphError` for another length, a complex or non-numeric value or NaN."""
-    n = problem.model.n
+def _real_array(values, message: str) -> np.ndarray:
+    """``values`` as a float64 array, or one :class:`JaxsphError` saying ``message`` where they
+    are complex or not numbers."""
     try:
         array = np.asarray(values)
         if np.iscomplexobj(array) or not np.issubdtype(array.dtype, np.number):
             raise TypeError
-        array = array.astype(np.float64)
+        return array.astype(np.float64)
     except (TypeError, ValueError):
-        raise JaxsphError(f"{what} must be real numbers, got {type(values).__name__}") from None
+        raise JaxsphError(message) from None
+
+
+def _per_particle(values, problem, what: str) -> np.ndarray:
+    """``values`` (one number, or one per interior particle) as a float64 array of ``n`` values;
+    one :class:`JaxsphError` for another length, a complex or non-numeric value or NaN."""
+    n = problem.model.n
+    array = _real_array(values, f"{what} must be real numbers, got {type(values).__name__}")
     if array.ndim > 1 or array.size not in (1, n):
         raise JaxsphError(f"{what} needs one value per particle ({n}), got shape {array.shape}")
     if not np.all(np.isfinite(array)):
         raise JaxsphError(f"{what} contains NaN or infinite values")
     return np.broadcast_to(array, (n,)).copy()
+
+
+def _three(values, what: str) -> np.ndarray:
+    """``values`` as three finite real numbers (a :class:`Bump`'s height, centre, half-width)."""
+    array = _real_array(values, f"{what} must be three real numbers (height, centre, half_width), "
+                                f"got {values!r}")
+    if array.shape != (3,):
+        raise JaxsphError(f"{what} needs three numbers (height, centre, half_width), got shape "
+                          f"{array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise JaxsphError(f"{what} must be finite, got {tuple(array.tolist())}")
+    return array
 
 
 @dataclass(frozen=True)
@@ -112,13 +130,13 @@ class Bump:
     name: str = "bump"
 
     def start(self, problem):
-        return np.asarray(self.initial, np.float64)
+        return _three(self.initial, "Bump(initial)")
 
     def bounds(self, problem):
         return np.array([0.0, -np.inf, 1e-3 * problem.dx]), None
 
     def scales(self, problem, start):
-        return np.asarray(self.scale, np.float64)
+        return _three(self.scale, "Bump(scale)")
 
     def bed(self, values, x):
         return self.base + bump_profile(jnp.asarray(x), values[0], values[1], values[2])
@@ -146,10 +164,19 @@ def width_range(problem) -> tuple[float, float]:
     if reach is not None and np.isfinite(model.neighbourhood.radius):
         # never below the problem's own width (a neighbourhood built without max_ratio fits it exactly)
         hi = max(0.999 * w0 * model.neighbourhood.radius / float(reach), w0)
-    bridge = model.weights.bridge(model.kernel, w0)
-    if bridge is not None:
-        lo = 1.001 * w0 * model.largest_gap()[0] / float(bridge)
+    lo = 1.001 * bridging_width(problem)
     return lo, hi
+
+
+def bridging_width(problem) -> float:
+    """The bridging limit: the kernel width at which the pair weights just fail to reach across
+    the largest gap between neighbouring particles (at or below it a run reports
+    ``KERNEL_TOO_NARROW``; 0 for a weight family that needs no bridge). The bridge of every
+    weight family is proportional to ``l``."""
+    model = problem.model
+    w0 = float(problem.params.kernel_width)
+    bridge = model.weights.bridge(model.kernel, w0)
+    return 0.0 if bridge is None else w0 * model.largest_gap()[0] / float(bridge)
 
 
 @dataclass(frozen=True)
@@ -162,11 +189,21 @@ class KernelWidth:
     name: str = "kernel_width"
 
     def start(self, problem):
-        return np.asarray(float(problem.params.kernel_width) if self.initial is None else self.initial)
+        if self.initial is None:
+            return np.asarray(float(problem.params.kernel_width))
+        width = real_number(self.initial, "KernelWidth(initial)", above=0)
+        limit = bridging_width(problem)
+        if not width > limit:
+            raise JaxsphError(f"KernelWidth(initial={width:.6g}) is at or below the bridging limit "
+                              f"l = {limit:.6g} m (l/dx = {limit / problem.dx:.4g}), where the kernel no "
+                              "longer reaches the neighbouring particle: start above it")
+        return np.asarray(width)
 
     def bounds(self, problem):
         lo, hi = width_range(problem)
-        return (lo if self.lower is None else self.lower), (hi if self.upper is None else self.upper)
+        lower = lo if self.lower is None else real_number(self.lower, "KernelWidth(lower)")
+        upper = hi if self.upper is None else real_number(self.upper, "KernelWidth(upper)")
+        return lower, upper
 
     def scales(self, problem, start):
         return problem.dx  # the mean particle spacing
@@ -202,7 +239,8 @@ class EffectCoefficient:
     def start(self, problem):
         leaves, _ = self._declared(problem)
         if self.initial is not None:
-            return np.full(sum(np.size(v) for v in leaves), float(self.initial))
+            value = real_number(self.initial, "EffectCoefficient(initial)")
+            return np.full(sum(np.size(v) for v in leaves), value)
         return np.concatenate([np.ravel(np.asarray(v, np.float64)) for v in leaves])
 
     def bounds(self, problem):
@@ -300,14 +338,26 @@ def make_layout(problem, fits) -> tuple[Layout, np.ndarray]:
     for f in fits:
         value = np.asarray(f.start(problem), np.float64)
         v = np.ravel(value)
+        kind = type(f).__name__
+        if not np.all(np.isfinite(v)):  # each fit refuses a bad `initial`; this is the net under it
+            raise JaxsphError(f"{kind} {f.name!r}: the starting value contains NaN or infinite values")
         lo, hi = f.bounds(problem)
         shapes.append(value.shape)
         starts.append(v)
-        scales.append(np.broadcast_to(np.asarray(f.scales(problem, v), np.float64), v.shape))
+        scale = np.broadcast_to(np.asarray(f.scales(problem, v), np.float64), v.shape)
+        if not np.all(np.isfinite(scale) & (scale > 0)):  # the optimiser works on value / scale
+            bad = scale[~(np.isfinite(scale) & (scale > 0))][0]
+            raise JaxsphError(f"{kind}(scale) of {f.name!r} must be positive and finite (the fit "
+                              f"works on value / scale), got {bad:g}")
+        scales.append(scale)
         lowers.append(np.broadcast_to(np.asarray(-np.inf if lo is None else lo, np.float64), v.shape))
         uppers.append(np.broadcast_to(np.asarray(np.inf if hi is None else hi, np.float64), v.shape))
     start = np.concatenate(starts)
     lower, upper = np.concatenate(lowers), np.concatenate(uppers)
+    if np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
+        i = int(np.argmax(np.isnan(lower) | np.isnan(upper)))
+        owner = names[int(np.searchsorted(np.cumsum([v.size for v in starts]), i, side="right"))]
+        raise JaxsphError(f"{owner}: its bounds (lower, upper) contain NaN")
     outside = (start < lower) | (start > upper)
     if np.any(outside):
         i = int(np.argmax(outside))

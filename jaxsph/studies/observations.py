@@ -84,7 +84,17 @@ class Snapshots:
 def gauge_matrix(x_particles, positions) -> np.ndarray:
     """The linear interpolation from particle values to ``positions`` (rows: gauges)."""
     x = np.asarray(x_particles, np.float64)
-    positions = np.atleast_1d(np.asarray(positions, np.float64))
+    try:
+        positions = np.atleast_1d(np.asarray(positions, np.float64))
+    except (TypeError, ValueError):
+        raise JaxsphError(f"gauge positions must be real numbers, got {positions!r}") from None
+    if positions.ndim != 1:
+        raise JaxsphError(f"gauge positions must be a list of numbers, got an array of shape "
+                          f"{positions.shape}")
+    if positions.size == 0:
+        raise JaxsphError("Gauges observes no positions: give at least one gauge position")
+    if not np.all(np.isfinite(positions)):
+        raise JaxsphError(f"gauge positions must be finite, got {positions}")
     if np.any(positions < x[0]) or np.any(positions > x[-1]):
         raise JaxsphError(f"gauge positions must lie between the first and last particle "
                           f"({x[0]:.6g} to {x[-1]:.6g}), got {positions}")
@@ -148,14 +158,23 @@ def check_times(observations) -> np.ndarray:
     return times
 
 
-def check_observations(problem, observations, steps) -> None:
-    """Refuse observed values of the wrong shape (for the number of times each observes) or
-    with NaN or infinite entries."""
+def check_observations(problem, observations, steps=None) -> None:
+    """Refuse, before anything is compiled, observations that observe nothing (no times, no
+    gauge positions), an unknown quantity, a weight that is negative or not finite, gauge
+    positions that are not finite or outside the particles, and observed values of the wrong
+    shape (for the number of times each observes) or with NaN or infinite entries. ``steps``:
+    each observation's step indices (default: its times, which give the same counts)."""
+    if steps is None:
+        steps = [np.atleast_1d(np.asarray(o.times, np.float64)) for o in observations]
     for obs, ks in zip(observations, steps):
         name = type(obs).__name__
         real_number(obs.weight, f"{name} weight", at_least=0)
         if len(ks) == 0:
             raise JaxsphError(f"{name} observes no times: give at least one")
+        if hasattr(obs, "quantity"):
+            _quantity(obs.quantity)
+        if isinstance(obs, Gauges):
+            gauge_matrix(problem.x, obs.positions)
         expected = obs.expected_shape(problem, len(ks))
         if tuple(np.shape(obs.values)) != expected:
             raise JaxsphError(f"{type(obs).__name__} values have shape {np.shape(obs.values)}, "
