@@ -17,6 +17,7 @@ from ._cache import stored_text
 from ._defaults import (DEFAULT_CFL, DEFAULT_FLUX, DEFAULT_KERNEL, DEFAULT_LIMITER, DEFAULT_PARTICLES,
                         DEFAULT_RATIO, DEFAULT_SCHEME)
 from ._errors import JaxsphError
+from ._user_files import is_file_spec
 from .cli_settings import THREADS_HELP, choose_threads, command_settings, settings
 
 # Only these jax-free modules load with the parser: ``jaxsph --help`` and ``--version`` answer
@@ -87,22 +88,31 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="simulate one scene")
     run.add_argument("scene", help="a scene name (jaxsph list) or path/to/file.py:NAME (the file is "
                                    "Python and runs with your rights: only files you trust)")
-    run.add_argument("--particles", type=int, default=DEFAULT_PARTICLES, help="interior particles N")
-    run.add_argument("--scheme", default=DEFAULT_SCHEME)
-    run.add_argument("--integrator", default=None, help="time integrator (default: euler at first order, "
-                                                            "ssprk3 at --order 2; see jaxsph list)")
+    run.add_argument("--particles", type=int, default=DEFAULT_PARTICLES,
+                     help=f"interior particles N (default {DEFAULT_PARTICLES})")
+    run.add_argument("--scheme", default=DEFAULT_SCHEME,
+                     help=f"space discretisation: wb, poster, naive, hydrostatic, hydrodynamic or fv "
+                          f"(default {DEFAULT_SCHEME}; jaxsph list says what each is), or "
+                          "path/to/file.py:NAME, a jaxsph.schemes.Scheme of your own (the file is "
+                          "Python and runs with your rights)")
+    run.add_argument("--integrator", default=None, help="time integrator: euler, ssprk2 or ssprk3 (default: "
+                                                            "euler at first order, ssprk3 at --order 2)")
     run.add_argument("--weights", default=None,
                      help="pair weights: sph, fv or fvpm (default: the scheme's on a lattice, "
                           "fvpm in place of sph on jittered particles)")
-    run.add_argument("--kernel", default=DEFAULT_KERNEL)
-    run.add_argument("--flux", default=DEFAULT_FLUX)
+    run.add_argument("--kernel", default=DEFAULT_KERNEL,
+                     help=f"SPH kernel: cubic-spline, wendland-c2 or wendland-c4 (default {DEFAULT_KERNEL})")
+    run.add_argument("--flux", default=DEFAULT_FLUX,
+                     help=f"two-point numerical flux: hll or rusanov (default {DEFAULT_FLUX})")
     run.add_argument("--ratio", type=float, default=DEFAULT_RATIO, help="kernel width l / dx")
     run.add_argument("--jitter", type=float, default=0.0, help="uniform jitter J: x += U[-J, J] dx")
-    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--seed", type=int, default=0, help="seed of the jitter (a non-negative integer; default 0)")
     run.add_argument("--t-final", type=float, default=None,
                      help="stop at this time (default: steady state, or the scene's reference time)")
-    run.add_argument("--cfl", type=float, default=DEFAULT_CFL)
-    run.add_argument("--steady-tol", type=float, default=None)
+    run.add_argument("--cfl", type=float, default=DEFAULT_CFL,
+                     help=f"CFL number of the time step, in (0, 1] (default {DEFAULT_CFL})")
+    run.add_argument("--steady-tol", type=float, default=None,
+                     help="a steady run stops once its residual is below this (default: the scene's)")
     run.add_argument("--max-steps", type=int, default=None,
                      help="refuse a run that would take more steps (default 10^7)")
     run.add_argument("--max-dt", type=float, default=None,
@@ -122,7 +132,8 @@ def _parser() -> argparse.ArgumentParser:
                      "wb, hydrostatic, fv, naive)")
     run.add_argument("--limiter", default=DEFAULT_LIMITER,
                      help=f"limiter of order 2: minmod or vanalbada (default {DEFAULT_LIMITER})")
-    run.add_argument("--dtype", default="float64")
+    run.add_argument("--dtype", default="float64",
+                     help="float64 (default: the exactness claims are about float64 round-off) or float32")
     run.add_argument("--block", default="auto",
                      help="particles per block of the first-order pair sums: auto (default: blocks of "
                           "at most 16384 from 250000 particles on), none, or a number; see jaxsph.schemes.blocks")
@@ -221,7 +232,7 @@ def _run(args) -> None:
     from .scenes import get_scene
 
     scene = get_scene(args.scene)
-    stem = re.sub(r"[^\w.-]", "_", f"{scene.name}-{args.scheme}")
+    stem = re.sub(r"[^\w.-]", "_", f"{scene.name}-{getattr(args.scheme, 'name', args.scheme)}")
     out = _output_file("--out", args.out, stem, ".npz")
     plot = _output_file("--plot", args.plot, stem, ".png")
     if args.save_partial and out is None:
@@ -376,6 +387,10 @@ def _main(argv, saved: dict) -> int:
             if args.integrator is None:  # said on the summary line
                 args.default_integrator = True
             args.integrator = resolve_integrator(args.integrator, args.order)
+            if is_file_spec(args.scheme):  # a user's scheme: its file is loaded (and run) once
+                from .schemes import get_scheme
+
+                args.scheme = get_scheme(args.scheme)
             blocked = blocked_forward(args.particles, args.scheme, args.order, args.limiter, _block(args.block),
                                       args.flux)
             choose_threads(args.threads, args.particles, blocked, args.scheme, args.order, args.flux)

@@ -22,7 +22,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "jaxsph"
 #: bottom to top: each entry is a layer, a tuple of module-name prefixes (``jaxsph.`` left out)
 LAYERS = (
     ("_errors", "_compat", "_compile", "_minmax", "_stored", "_progress", "_static", "_defaults",
-     "_cache"),  # foundations
+     "_cache", "_user_files"),  # foundations
     ("space",),  # particles, kernels, boundaries, neighbours, pair weights, reconstruction
     ("schemes",),  # the pair toolkit, fluxes, one module per scheme, wb's kernel and adjoint, blocks
     ("effects",),  # friction, rain

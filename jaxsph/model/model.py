@@ -21,10 +21,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import JaxsphError
+from .._errors import JaxsphError, call_user_code
 from .._static import static
 from ..effects import EffectFields, initial_parameters, total_terms
-from ..schemes import Fields, Scheme, Tendency, fields
+from ..schemes import SCHEMES, VARIANTS, Fields, Scheme, Tendency, fields
 from ..schemes._pairs import pair_fields
 from ..schemes.blocks import Blocks, check_block
 from ..schemes.wb_kernel import KernelPath, kernel_path
@@ -34,6 +34,10 @@ from ..space.operators import PairOperator
 from ..space.particles import ParticleSet
 from ..space.reconstruction import FirstOrder, geometry
 from .state import Frozen, Params, State
+
+#: the schemes jaxsph ships: their tendencies are called directly, a user's through
+#: :func:`~jaxsph._errors.call_user_code`
+BUILT_IN_SCHEMES = tuple(SCHEMES.values()) + tuple(VARIANTS.values())
 
 
 @dataclass(frozen=True, eq=False)
@@ -226,12 +230,28 @@ class Model:
             return self.first_order(h_ext, q_ext, frozen.topography, frozen.operator)
         f = fields(h_ext, q_ext, frozen.topography, self.g)
         pairs = pair_fields(self.reconstruction.pair_states(f, self.geometry), self.g)
-        return self.scheme.tendency(f, frozen.operator, self.g, self.flux, pairs)
+        return self._call_scheme(f, frozen.operator, self.g, self.flux, pairs)
 
     def first_order(self, h, q, Z, op: PairOperator) -> Tendency:
         """The scheme at first order over extended arrays ``h, q, Z`` and their pair operator (a
         whole set or a block's window)."""
-        return self.scheme.tendency(fields(h, q, Z, self.g), op, self.g, self.flux)
+        return self._call_scheme(fields(h, q, Z, self.g), op, self.g, self.flux)
+
+    def _call_scheme(self, *args) -> Tendency:
+        """``scheme.tendency(*args)``. A user's scheme (one not in :data:`~jaxsph.schemes.SCHEMES`
+        or :data:`~jaxsph.schemes.VARIANTS`) reports what its code raises while JAX traces it in
+        one :class:`JaxsphError` line, and must return a :class:`~jaxsph.schemes.Tendency` (or
+        the three arrays ``dh, dq, rate``)."""
+        if any(self.scheme is s for s in BUILT_IN_SCHEMES):
+            return self.scheme.tendency(*args)
+        where = f"scheme {self.scheme.name!r}: tendency()"
+        out = call_user_code(where, self.scheme.tendency, *args)
+        if isinstance(out, Tendency):
+            return out
+        if isinstance(out, (tuple, list)) and len(out) == 3:
+            return Tendency(*out)
+        raise JaxsphError(f"{where} must return a jaxsph.schemes.Tendency(dh, dq, rate), got "
+                          f"{type(out).__name__}")
 
     def tendency(self, state: State, frozen: Frozen, t=0.0) -> Tendency:
         """``dh/dt``, ``dq/dt`` (plus a friction damping rate, if declared) and the CFL rate at

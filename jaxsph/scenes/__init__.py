@@ -4,6 +4,7 @@ and the stability study's adversarial scenes (:mod:`jaxsph.scenes.adversarial`).
 from __future__ import annotations
 
 from .._errors import JaxsphError
+from .._user_files import is_file_spec
 from .builtin import SCENES, bump, flat, shock_position, step_topography
 from .files import call_user_code, load_scene_file
 from .scene import KINDS, Scene, exact_rest_depth
@@ -14,7 +15,7 @@ def get_scene(name) -> Scene:
     :func:`load_scene_file`)."""
     if isinstance(name, Scene):
         return name
-    if isinstance(name, str) and (".py:" in name or name.endswith(".py")):
+    if is_file_spec(name):
         return load_scene_file(name)
     if not isinstance(name, str):
         hint = " (a Problem is run with jaxsph.run(problem))" if type(name).__name__ == "Problem" else ""

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from .._defaults import DEFAULT_SCHEME
 from .._errors import JaxsphError
+from .._user_files import is_file_spec, load_named
 from ._pairs import DRY_DEPTH, FILM_DEPTH, Fields, Tendency, fields
 from ._scheme import Scheme
 from .hydrodynamic import HYDRODYNAMIC
@@ -34,14 +35,18 @@ VARIANTS = {s.name: s for s in (WB_XLA, WB_AUTODIFF)}
 
 
 def get_scheme(name: str | Scheme) -> Scheme:
-    """A :class:`Scheme`: itself, or a name of :data:`SCHEMES` or :data:`VARIANTS`."""
+    """A :class:`Scheme`: itself, a name of :data:`SCHEMES` or :data:`VARIANTS`, or a user's
+    scheme from a Python file, ``"path/to/file.py:NAME"`` (the file runs with the user's rights;
+    ``NAME`` is a :class:`Scheme` or a function of no arguments returning one)."""
     if isinstance(name, Scheme):
         return name
+    if is_file_spec(name):
+        return load_named(name, Scheme, "scheme")
     try:
         return SCHEMES[name] if name in SCHEMES else VARIANTS[name]
     except (KeyError, TypeError):
         raise JaxsphError(f"unknown scheme {name!r}; choose one of: {', '.join(SCHEMES)} "
-                          f"(variants: {', '.join(VARIANTS)})") from None
+                          f"(variants: {', '.join(VARIANTS)}), or path/to/file.py:NAME") from None
 
 
 __all__ = ["DEFAULT_SCHEME", "DRY_DEPTH", "FILM_DEPTH", "Fields", "SCHEMES", "Scheme", "Tendency",

@@ -21,8 +21,8 @@ class Scheme:
     summary: str
     datum_free: bool = True  # uses differences of Z only: any datum, negative Z included
     share: Callable | None = None  # (fields, operator, g) -> per-particle reconstruction share
-    orders: tuple = (1, 2)  # spatial orders it supports (2: tendency(..., pairs) takes
-    #                         the midpoint states of jaxsph.space.reconstruction.Muscl)
+    orders: tuple = (1,)  # spatial orders it supports; declare (1, 2) where tendency(..., pairs)
+    #                       takes the midpoint states of jaxsph.space.reconstruction.Muscl
     blocks: bool = False  # may be evaluated block by block over the particles (schemes.blocks):
     #                       only schemes whose tendency at a particle reads nothing beyond its
     #                       stencil, and whose exactness survives (poster's does not)

@@ -52,6 +52,7 @@ def hydrostatic(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
 
 HYDROSTATIC = Scheme("hydrostatic", hydrostatic, KernelGradients(),
                      "Audusse hydrostatic reconstruction per pair; well balanced, mass conservative",
-                     blocks=True)
+                     orders=(1, 2), blocks=True)
 FV = Scheme("fv", hydrostatic, Voronoi(),
-            "first-order finite volumes + hydrostatic reconstruction on the Voronoi cells", blocks=True)
+            "first-order finite volumes + hydrostatic reconstruction on the Voronoi cells",
+            orders=(1, 2), blocks=True)

@@ -44,4 +44,5 @@ def naive(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
 
 
 NAIVE = Scheme("naive", naive, KernelGradients(),
-               "physical HLL + pointwise source; not well balanced (error O(dx))", blocks=True)
+               "physical HLL + pointwise source; not well balanced (error O(dx))",
+               orders=(1, 2), blocks=True)

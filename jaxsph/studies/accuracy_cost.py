@@ -35,6 +35,7 @@ from ..stepping.integrators import default_integrator, get_integrator
 from ..model import check_order
 from ..space.reconstruction import get_limiter
 from ..scenes import get_scene
+from .._user_files import is_file_spec
 from ..schemes import get_scheme
 from ..space import norms
 from . import plotting, tables
@@ -54,7 +55,7 @@ LONG_RUN = 2.0
 class Method:
     """A scheme at a spatial order (``limiter`` for order 2) with a time integrator."""
 
-    scheme: str
+    scheme: object  # a name of jaxsph.SCHEMES, a jaxsph.schemes.Scheme or "path/file.py:NAME"
     order: int = 1
     integrator: str | None = None  # None: Euler at first order, SSP-RK3 at second
     limiter: str = "minmod"
@@ -62,11 +63,18 @@ class Method:
     def __post_init__(self):
         if self.integrator is None:
             object.__setattr__(self, "integrator", default_integrator(self.order))
+        if is_file_spec(self.scheme):  # a user's file is loaded (and run) once
+            object.__setattr__(self, "scheme", get_scheme(self.scheme))
+
+    @property
+    def scheme_name(self) -> str:
+        """The scheme's name (a user's :class:`~jaxsph.schemes.Scheme` by its ``name``)."""
+        return getattr(self.scheme, "name", self.scheme)
 
     @property
     def label(self) -> str:
         space = "o1" if self.order == 1 else f"o2 {self.limiter}"
-        return f"{self.scheme} {space} {self.integrator}"
+        return f"{self.scheme_name} {space} {self.integrator}"
 
     def check(self) -> "Method":
         check_order(get_scheme(self.scheme), self.order, self.limiter)
@@ -137,7 +145,7 @@ def plan(scenes=DEFAULT_SCENES, methods=None, sizes=DEFAULT_SIZES, weights=(None
         real_number(ratio, "kernel ratio l/dx", above=0)
     runs = []
     for scene, method, w, jitter, ratio, n in itertools.product(scenes, methods, weights, jitters, ratios, sizes):
-        if method.scheme == "fv" and w not in (None, "fv"):
+        if method.scheme_name == "fv" and w not in (None, "fv"):
             continue  # fv is its weights
         runs.append(Run(scene, method, n, w, float(jitter), float(ratio)))
     if not runs:
@@ -165,7 +173,7 @@ def measure(point: Run, repeats: int = 3) -> dict:
     first = results[0]
     walls = np.array([r.wall_time for r in results])
     wall = float(np.median(walls))
-    row = {"scene": point.scene, "method": m.label, "scheme": m.scheme, "order": m.order,
+    row = {"scene": point.scene, "method": m.label, "scheme": m.scheme_name, "order": m.order,
            "limiter": m.limiter if m.order == 2 else "", "integrator": m.integrator,
            "weights": first.weights, "jitter": point.jitter, "ratio": point.ratio, "n": point.n,
            **errors(first), "t": first.t, "steps": first.steps,

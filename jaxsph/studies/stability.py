@@ -50,16 +50,18 @@ import numpy as np
 from .._compile import jit
 from .._errors import JaxsphError
 from .._progress import Progress
+from .._user_files import is_file_spec
 from ..api import DEFAULT_CFL, make_particles, setup
 from ..model import State
 from ..scenes import get_scene
 from ..schemes import get_scheme
+from ..space.weights import Voronoi
 from ..stepping.integrators import get_integrator
 from ..stepping.step import cfl_attempt, cfl_step, keep_if, step
 from ._workers import process_pool
 from . import tables
-from .stability_cases import (ALL_INTEGRATORS, ALL_SCHEMES, CASES, CHECKS, DRY_DAM, NOT_WET_DRY_BALANCED,
-                              Case, narrowest_ratio)
+from .stability_cases import (ALL_INTEGRATORS, ALL_SCHEMES, CASES, CHECKS, DRY_DAM, KERNEL_SCHEMES,
+                              NOT_WET_DRY_BALANCED, Case, narrowest_ratio)
 
 COLUMNS = ("case", "scheme", "integrator", "finite", "min_h", "mass_rel_change",
            "energy_rel_change", "rest_drift", "steps", "passed")
@@ -253,7 +255,7 @@ def run_case(case: Case, scheme: str, integrator: str) -> Row:
             failures.append(f"lake drifted by {values['rest']:.2e} m > {tol['rest']:.0e} m")
         if values["rest"] is not None and not float(out.max_q) <= tol["rest"]:
             failures.append(f"lake moved: max |q| = {float(out.max_q):.2e} m^2/s > {tol['rest']:.0e}")
-    return Row(case.name, scheme, integrator, finite, min_h, values["mass"], values["energy"],
+    return Row(case.name, getattr(scheme, "name", scheme), integrator, finite, min_h, values["mass"], values["energy"],
                values["rest"], steps, not failures, tuple(failures),
                max_q=float(out.max_q) if "rest" in checks else None, t=t,
                seconds=time.perf_counter() - start)
@@ -275,25 +277,50 @@ def _selection(names, known: tuple, what: str, check) -> tuple:
     return names
 
 
+def _user_schemes(schemes) -> tuple:
+    """The selection's schemes that are not built in (a :class:`~jaxsph.schemes.Scheme` value or
+    ``"path/file.py:NAME"``), loaded once."""
+    return tuple(get_scheme(s) for s in schemes if not (isinstance(s, str) and s in ALL_SCHEMES))
+
+
+def _takes(case: Case, scheme) -> bool:
+    """Whether a user's ``scheme`` runs in ``case``: in every case open to all schemes, and in
+    those open to the kernel schemes where its weights are not ``fv``'s Voronoi cells. A user's
+    scheme claims nothing yet, so every check of the case applies to it."""
+    if case.schemes == ALL_SCHEMES:
+        return True
+    return case.schemes == KERNEL_SCHEMES and not isinstance(scheme.weights, Voronoi)
+
+
 def plan(quick: bool = False, schemes=None, integrators=None, cases=CASES) -> list:
     """``(case, scheme, integrator)`` runs of the study: every applicable pair at full size; in
     quick mode each case's ``quick_pairs`` (or, when the selection removes them all, its first
-    applicable scheme and integrator), every case at least once where the selection allows."""
-    schemes = _selection(schemes, ALL_SCHEMES, "schemes", get_scheme)
+    applicable scheme and integrator), every case at least once where the selection allows.
+    A user's scheme (:func:`_takes`) runs with every integrator, or in quick mode with the
+    case's first. A selection that leaves no run is refused."""
+    # names are checked here, files loaded (and run) once, by _user_schemes
+    schemes = _selection(schemes, ALL_SCHEMES, "schemes", lambda s: is_file_spec(s) or get_scheme(s))
     integrators = _selection(integrators, ALL_INTEGRATORS, "integrators", get_integrator)
+    users = _user_schemes(schemes)
     runs = []
     for case in cases:
         sized = case.sized(quick)
         ok_s = [s for s in case.schemes if s in schemes]
         ok_i = [i for i in case.integrators if i in integrators]
-        if not ok_s or not ok_i:
+        own = [u for u in users if _takes(case, u)]
+        if not ok_i or not (ok_s or own):
             continue
         known = {(s, i) for s, i, _ in case.known_failures}
         if quick:
-            pairs = [(s, i) for s, i in case.quick_pairs if s in ok_s and i in ok_i] or [(ok_s[0], ok_i[0])]
+            pairs = [(s, i) for s, i in case.quick_pairs if s in ok_s and i in ok_i]
+            pairs = pairs or ([(ok_s[0], ok_i[0])] if ok_s else [])
+            pairs += [(u, ok_i[0]) for u in own]
         else:
             pairs = [(s, i) for s in ok_s for i in ok_i if (s, i) not in known]
+            pairs += [(u, i) for u in own for i in ok_i]
         runs += [(sized, s, i) for s, i in pairs]
+    if not runs:
+        raise JaxsphError("the selection of schemes and integrators leaves no run of the study")
     return runs
 
 
@@ -319,7 +346,8 @@ def stability_study(quick: bool = False, schemes=None, integrators=None, progres
     with Progress(len(runs), label="stability", enabled=progress) as bar:
         rows = []
         total_steps = 0
-        if workers > 1 and cases is CASES and len(runs) > 1:
+        named = all(isinstance(scheme, str) for _, scheme, _ in runs)  # a worker reloads by name
+        if workers > 1 and cases is CASES and len(runs) > 1 and named:
             index = {case.name: k for k, case in enumerate(CASES)}
             jobs = [(index[case.name], quick, scheme, integrator) for case, scheme, integrator in runs]
             with process_pool(workers) as pool:
@@ -329,7 +357,7 @@ def stability_study(quick: bool = False, schemes=None, integrators=None, progres
                     bar.update(k + 1, total_steps)
         else:
             for k, (case, scheme, integrator) in enumerate(runs):
-                bar.label = f"stability {case.name} {scheme} {integrator}"
+                bar.label = f"stability {case.name} {getattr(scheme, 'name', scheme)} {integrator}"
                 bar.update(k, total_steps)
                 row = run_case(case, scheme, integrator)
                 total_steps += row.steps

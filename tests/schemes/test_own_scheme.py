@@ -1,0 +1,136 @@
+"""A scheme of one's own (issue 34, first part): a :class:`jaxsph.schemes.Scheme` in a user's file
+runs through ``jaxsph run --scheme FILE.py:NAME``, ``setup(scheme=...)`` and both studies, is
+labelled by its name, claims first order only unless it says more, and reports errors in its
+code in one line.
+
+The scheme here is ``hydrostatic``'s tendency under another name, so its values must equal
+``hydrostatic``'s bit for bit (the same operations in the same order).
+"""
+
+import re
+
+import numpy as np
+import pytest
+
+import jaxsph
+from jaxsph.cli import main
+from jaxsph.studies import stability
+from jaxsph.studies.accuracy_cost import Method
+
+OWN = '''
+import jaxsph
+from jaxsph.schemes import Scheme
+from jaxsph.schemes.hydrostatic import HYDROSTATIC
+
+mine = Scheme("mine", HYDROSTATIC.tendency, HYDROSTATIC.weights, "hydrostatic under another name")
+
+
+def _raises(fields, operator, g, flux, pairs=None):
+    return 1 / 0
+
+
+def _returns_a_number(fields, operator, g, flux, pairs=None):
+    return 1.0
+
+
+broken = Scheme("broken", _raises, HYDROSTATIC.weights, "raises while traced")
+odd = Scheme("odd", _returns_a_number, HYDROSTATIC.weights, "returns no Tendency")
+'''
+
+
+@pytest.fixture
+def own_file(tmp_path):
+    path = tmp_path / "own.py"
+    path.write_text(OWN)
+    return path
+
+
+def test_a_scheme_from_a_file_runs_through_the_command_line(own_file, tmp_path, capsys):
+    """The acceptance of ``jaxsph run --scheme file.py:NAME``: the run, its summary and the file
+    named after the scheme, with hydrostatic's values bit for bit."""
+    out = tmp_path / "out"
+    out.mkdir()
+    assert main(["run", "dam-stoker", "--particles", "40", "--t-final", "0.5", "--scheme", f"{own_file}:mine",
+                 "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith("dam-stoker: scheme mine,")
+    saved = np.load(out / "dam-stoker-mine.npz")
+    reference = jaxsph.simulate("dam-stoker", 40, scheme="hydrostatic", t_final=0.5)
+    np.testing.assert_array_equal(saved["h"], reference.h)
+    np.testing.assert_array_equal(saved["q"], reference.q)
+    assert str(saved["scheme"]) == "mine"
+
+
+def test_a_users_scheme_claims_first_order_only_unless_it_says_more(own_file):
+    mine = jaxsph.get_scheme(f"{own_file}:mine")
+    assert mine.orders == (1,) and mine.blocks is False
+    with pytest.raises(jaxsph.JaxsphError, match="mine.*order 2"):
+        jaxsph.setup("dam-stoker", 40, scheme=mine, order=2)
+    assert jaxsph.schemes.SCHEMES["wb"].orders == (1, 2)  # the built-ins that have it declare it
+
+
+@pytest.mark.parametrize("name, message", [
+    ("broken", r"scheme 'broken': tendency\(\) failed: ZeroDivisionError: division by zero"),
+    ("odd", r"scheme 'odd': tendency\(\) must return a jaxsph.schemes.Tendency\(dh, dq, rate\), got float"),
+    ("missing", r"own.py defines no 'missing' \(schemes there: HYDROSTATIC, mine, broken, odd\)"),
+])
+def test_errors_in_a_users_scheme_are_one_line(own_file, name, message, capsys):
+    assert main(["run", "dam-stoker", "--particles", "40", "--t-final", "0.1", "--scheme", f"{own_file}:{name}",
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert err.startswith("jaxsph: error: ")
+    assert re.search(message, err), err
+
+
+def test_the_studies_label_a_users_scheme_by_its_name_and_run_it(own_file):
+    """``accuracy_cost_study`` labelled its rows with the whole ``Scheme(...)`` repr, and
+    ``stability_study(schemes=[it])`` ran 0 cases."""
+    mine = jaxsph.get_scheme(f"{own_file}:mine")
+    method = Method(f"{own_file}:mine")
+    assert method.label == "mine o1 euler" and method.scheme_name == "mine"
+    assert Method(mine, 2).label == "mine o2 minmod ssprk3"
+    runs = stability.plan(quick=True, schemes=[mine])
+    assert len(runs) >= 5 and all(scheme is mine for _, scheme, _ in runs)
+    case, scheme, integrator = next(r for r in runs if r[0].name == "lake-emerged-100k")
+    row = stability.run_case(case, scheme, integrator)
+    assert row.scheme == "mine" and row.passed  # hydrostatic keeps the wet/dry lake at rest
+    full = stability.plan(quick=False, schemes=[mine, "wb"], integrators="euler")
+    assert {getattr(s, "name", s) for _, s, _ in full} == {"mine", "wb"}
+    with pytest.raises(jaxsph.JaxsphError, match="leaves no run"):
+        stability.plan(schemes=["fv"], cases=[c for c in stability.CASES if c.schemes != stability.CASES[0].schemes])
+
+
+def test_run_help_names_every_choice(capsys):
+    """The CLI help lists the choices of every option that has them (it is written without
+    importing JAX, so this test keeps it in step with the registries)."""
+    from jaxsph.space.reconstruction import LIMITERS
+
+    assert main(["run", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for registry in (jaxsph.SCHEMES, jaxsph.KERNELS, jaxsph.FLUXES, jaxsph.INTEGRATORS, LIMITERS,
+                     jaxsph.WEIGHTS):
+        for name in registry:
+            assert name in text, name
+    for option in ("--kernel", "--flux", "--dtype", "--seed", "--cfl", "--steady-tol", "--particles"):
+        assert f"{option} " in text and text.split(f"{option} ", 1)[1].split()[1] != "--", option
+
+
+def test_the_readmes_own_scheme_runs_from_a_file(tmp_path, capsys):
+    """The README's "Your own scheme" example, saved as written, runs through ``jaxsph run
+    --scheme own_scheme.py:mine`` and keeps the jittered emerged lake at rest bit for bit."""
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    block = next(b.split("\n", 1)[1] for b in readme.split("```python")[1:]
+                 if b.split("\n", 1)[1].startswith("# own_scheme.py")).split("```")[0]
+    path = tmp_path / "own_scheme.py"
+    path.write_text(block)
+    out = tmp_path / "lake.npz"
+    assert main(["run", "lake-emerged", "--scheme", f"{path}:mine", "--jitter", "0.4", "--particles", "40",
+                 "--t-final", "1", "--out", str(out), "--quiet"]) == 0
+    assert "scheme mine" in capsys.readouterr().out
+    saved = np.load(out)
+    start = jaxsph.setup("lake-emerged", 40, jitter=0.4, scheme="hydrostatic")
+    np.testing.assert_array_equal(saved["h"], np.asarray(start.state0.h))
+    assert np.all(saved["q"] == 0)
