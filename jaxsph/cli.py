@@ -142,7 +142,8 @@ def _parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="reproduce the poster's experiments (figures, animation, tables)")
     demo.add_argument("--out", default="jaxsph-demo", help="output folder (default jaxsph-demo)")
-    demo.add_argument("--particles", type=int, default=200)
+    demo.add_argument("--particles", type=int, default=200,
+                      help="interior particles N of the demo's runs (at least 20; default 200)")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.add_argument("--threads", default="auto", help=THREADS_HELP)
     demo.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
@@ -156,7 +157,8 @@ def _parser() -> argparse.ArgumentParser:
     study.add_argument("--out", default=None, help="write the study's files to folder DIR "
                        "(stability: stability.csv, stability.md; accuracy-cost: runs.csv, orders.md, "
                        "work-precision.png)")
-    study.add_argument("--schemes", default=None, help="comma-separated schemes (default: all)")
+    study.add_argument("--schemes", default=None, help="comma-separated schemes, names or FILE.py:NAME "
+                                                       "(default: all built-in ones)")
     study.add_argument("--integrators", default=None, help="comma-separated integrators (default: all; "
                        "accuracy-cost: Euler and SSP-RK3 at first order, SSP-RK3 at second)")
     study.add_argument("--scenes", default=None, help="accuracy-cost: comma-separated scenes with exact "
