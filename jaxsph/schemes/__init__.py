@@ -12,7 +12,8 @@ weights ``Psi_ij`` (:mod:`jaxsph.space.weights`); its module states its mathemat
 What they share (the depths, the safe square root, the upwind choice, the pressure difference,
 the pair inputs and sums) is in :mod:`jaxsph.schemes._pairs`; the two-point fluxes are in
 :mod:`jaxsph.schemes.fluxes`. A scheme is a :class:`Scheme` value; adding one means a module and
-one entry in :data:`SCHEMES`.
+one entry in :data:`SCHEMES`. A scheme written pair by pair needs only its pair function:
+:func:`pairwise` (:mod:`jaxsph.schemes.pairwise`) does the rest.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from .._errors import JaxsphError
 from .._user_files import is_file_spec, load_named
 from ._pairs import DRY_DEPTH, FILM_DEPTH, Fields, Tendency, fields
 from ._scheme import Scheme
+from .pairwise import PairTerms, pairwise, reconstruction_terms
 from .hydrodynamic import HYDRODYNAMIC
 from .hydrostatic import FV, HYDROSTATIC
 from .naive import NAIVE
@@ -49,5 +51,6 @@ def get_scheme(name: str | Scheme) -> Scheme:
                           f"(variants: {', '.join(VARIANTS)}), or path/to/file.py:NAME") from None
 
 
-__all__ = ["DEFAULT_SCHEME", "DRY_DEPTH", "FILM_DEPTH", "Fields", "SCHEMES", "Scheme", "Tendency",
+__all__ = ["DEFAULT_SCHEME", "DRY_DEPTH", "FILM_DEPTH", "Fields", "PairTerms", "SCHEMES", "Scheme", "Tendency",
+           "pairwise", "reconstruction_terms",
            "VARIANTS", "WB_AUTODIFF", "WB_XLA", "fields", "get_scheme"]

@@ -226,12 +226,17 @@ def hydrostatic_depths(L: Fields, R: Fields):
     return maximum(L.H - z_star, 0.0), maximum(R.H - z_star, 0.0)
 
 
-def hydrostatic_inputs(L: Fields, R: Fields, g) -> PairInputs:
-    """Hydrostatic reconstruction at ``Z* = max(Z_L, Z_R)`` (:func:`hydrostatic_depths`), velocity kept."""
-    h_l, h_r = hydrostatic_depths(L, R)
+def reconstruction_inputs(L: Fields, R: Fields, h_l, h_r, g) -> PairInputs:
+    """The two-point flux's inputs for reconstructed depths ``h_l``, ``h_r`` with the particles'
+    velocities: conserved states ``(h*, h* u)``, wave speeds from ``h*``."""
     s_l, s_r = wave_speeds(L.u, safe_sqrt(g * h_l), R.u, safe_sqrt(g * h_r))
     q_l, q_r = h_l * L.u, h_r * R.u
     return PairInputs((h_l, q_l), (h_r, q_r), q_l * L.u, q_r * R.u, h_l, h_r, s_l, s_r)
+
+
+def hydrostatic_inputs(L: Fields, R: Fields, g) -> PairInputs:
+    """Hydrostatic reconstruction at ``Z* = max(Z_L, Z_R)`` (:func:`hydrostatic_depths`), velocity kept."""
+    return reconstruction_inputs(L, R, *hydrostatic_depths(L, R), g)
 
 
 def flat_inputs(Lp: Fields, Rp: Fields) -> PairInputs:

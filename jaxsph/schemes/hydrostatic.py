@@ -24,30 +24,27 @@ Comput. 25 (2004).
 
 from __future__ import annotations
 
-from .._stored import stored_then
-from ..space.operators import PairOperator
 from ..space.weights import KernelGradients, Voronoi
-from ._pairs import Fields, Tendency, conservative_sums, hydrostatic_inputs, pair_terms, reconstructed, rows
+from ._pairs import Fields, hydrostatic_depths, hydrostatic_inputs, pair_terms
 from ._scheme import Scheme
+from .pairwise import PairTerms, pairwise, reconstruction_terms
 
 
-def hydrostatic(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
-    """The hydrostatic-reconstruction tendency (see the module docstring)."""
-    mass, mom_l, mom_r, lam = [], [], [], []
-    pair_rows = rows(f, op.offsets, op.n)
-    for (L, R), rec in zip(pair_rows, pairs or [None] * len(pair_rows)):
-        if rec is None:
-            f_h, t_l, t_r, speed = pair_terms(hydrostatic_inputs(L, R, g), g, flux)
-        else:  # Audusse et al. (2004) section 4: the centred term g/2 (h_i + h_i,ij)(H_i,ij - H_i)
-            Lr, Rr = reconstructed(rec, L, R)
-            f_h, t_l, t_r, speed = pair_terms(hydrostatic_inputs(Lr, Rr, g), g, flux)
-            t_l = t_l + 0.5 * g * (L.h + Lr.h) * (Lr.H - L.H)
-            t_r = t_r + 0.5 * g * (R.h + Rr.h) * (Rr.H - R.H)
-        mass.append(f_h)
-        mom_l.append(t_l - L.q * L.u)
-        mom_r.append(t_r - R.q * R.u)
-        lam.append(speed)
-    return stored_then(conservative_sums(op), (mass, mom_l, mom_r, lam), f.h)
+def hydrostatic_pair(L: Fields, R: Fields, g, flux, midpoints=None) -> PairTerms:
+    """One stencil row's hydrostatic-reconstruction terms (see the module docstring; a pair
+    function of :mod:`jaxsph.schemes.pairwise`)."""
+    if midpoints is None:
+        return reconstruction_terms(L, R, *hydrostatic_depths(L, R), g, flux)
+    # Audusse et al. (2004) section 4: the centred term g/2 (h_i + h_i,ij)(H_i,ij - H_i)
+    Lr, Rr = midpoints
+    f_h, t_l, t_r, speed = pair_terms(hydrostatic_inputs(Lr, Rr, g), g, flux)
+    t_l = t_l + 0.5 * g * (L.h + Lr.h) * (Lr.H - L.H)
+    t_r = t_r + 0.5 * g * (R.h + Rr.h) * (Rr.H - R.H)
+    return PairTerms(f_h, t_l - L.q * L.u, t_r - R.q * R.u, speed)
+
+
+#: the hydrostatic-reconstruction tendency (see the module docstring)
+hydrostatic = pairwise(hydrostatic_pair)
 
 
 HYDROSTATIC = Scheme("hydrostatic", hydrostatic, KernelGradients(),

@@ -12,35 +12,25 @@ midpoint states where both particles are wet (:func:`jaxsph.schemes._pairs.recon
 
 from __future__ import annotations
 
-from .._stored import stored_then
-from ..space.operators import PairOperator, pair_sum
 from ..space.weights import KernelGradients
-from ._pairs import Fields, Tendency, cfl_rate, physical_flux, reconstructed, rows
+from ._pairs import Fields, physical_flux
 from ._scheme import Scheme
+from .pairwise import PairTerms, pairwise
 
 
-def naive(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
-    """The naive tendency (see the module docstring)."""
-    K, n = op.offsets, op.n
-    mass, mom, dz_l, dz_r, lam = [], [], [], [], []
-    pair_rows = rows(f, K, n)
-    for (L, R), rec in zip(pair_rows, pairs or [None] * len(pair_rows)):
-        Lr, Rr = reconstructed(rec, L, R)
-        f_h, f_q, speed = physical_flux(Lr.h, Lr.u, Rr.h, Rr.u, g, flux)
-        mass.append(f_h)
-        mom.append(f_q)
-        dz_l.append(R.Z - L.Z)
-        dz_r.append(L.Z - R.Z)
-        lam.append(speed)
+def naive_pair(L: Fields, R: Fields, g, flux, midpoints=None) -> PairTerms:
+    """One stencil row's naive terms (a pair function of :mod:`jaxsph.schemes.pairwise`): the
+    physical flux, and the pointwise source folded into the momentum term seen from each end,
+    ``T_ij = F^q_ij + g/2 h_i (Z_j - Z_i)``, so that ``-2 sum_j w_j T_ij Psi_ij`` is the module
+    docstring's momentum line."""
+    Lr, Rr = (L, R) if midpoints is None else midpoints
+    f_h, f_q, speed = physical_flux(Lr.h, Lr.u, Rr.h, Rr.u, g, flux)
+    half_g = 0.5 * g
+    return PairTerms(f_h, f_q + half_g * L.h * (R.Z - L.Z), f_q + half_g * R.h * (L.Z - R.Z), speed)
 
-    def sums(terms):
-        mass, mom, dz_l, dz_r, lam = terms
-        source = -g * f.h[K : K + n] * pair_sum(op, dz_l, dz_r)
-        return Tendency(
-            -2.0 * pair_sum(op, mass, mass), -2.0 * pair_sum(op, mom, mom) + source, cfl_rate(op, lam)
-        )
 
-    return stored_then(sums, (mass, mom, dz_l, dz_r, lam), f.h)
+#: the naive tendency (see the module docstring)
+naive = pairwise(naive_pair)
 
 
 NAIVE = Scheme("naive", naive, KernelGradients(),

@@ -116,21 +116,30 @@ def test_run_help_names_every_choice(capsys):
         assert f"{option} " in text and text.split(f"{option} ", 1)[1].split()[1] != "--", option
 
 
-def test_the_readmes_own_scheme_runs_from_a_file(tmp_path, capsys):
-    """The README's "Your own scheme" example, saved as written, runs through ``jaxsph run
-    --scheme own_scheme.py:mine`` and keeps the jittered emerged lake at rest bit for bit."""
+def _readme_block(first_line: str) -> str:
     from pathlib import Path
 
     readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
-    block = next(b.split("\n", 1)[1] for b in readme.split("```python")[1:]
-                 if b.split("\n", 1)[1].startswith("# own_scheme.py")).split("```")[0]
-    path = tmp_path / "own_scheme.py"
-    path.write_text(block)
+    return next(b.split("\n", 1)[1] for b in readme.split("```python")[1:]
+                if b.split("\n", 1)[1].startswith(first_line)).split("```")[0]
+
+
+def test_the_readmes_pairwise_scheme_runs_from_a_file(tmp_path, capsys):
+    """The README's "Your own scheme" example, saved as written, runs through ``jaxsph run
+    --scheme my_schemes.py:chen_noelle`` and keeps the jittered emerged lake at rest bit for bit,
+    as it says; the other built-in lakes stay exact too."""
+    path = tmp_path / "my_schemes.py"
+    path.write_text(_readme_block("# my_schemes.py"))
     out = tmp_path / "lake.npz"
-    assert main(["run", "lake-emerged", "--scheme", f"{path}:mine", "--jitter", "0.4", "--particles", "40",
+    assert main(["run", "lake-emerged", "--scheme", f"{path}:chen_noelle", "--jitter", "0.4", "--particles", "40",
                  "--t-final", "1", "--out", str(out), "--quiet"]) == 0
-    assert "scheme mine" in capsys.readouterr().out
+    assert "scheme chen-noelle" in capsys.readouterr().out
     saved = np.load(out)
     start = jaxsph.setup("lake-emerged", 40, jitter=0.4, scheme="hydrostatic")
     np.testing.assert_array_equal(saved["h"], np.asarray(start.state0.h))
     assert np.all(saved["q"] == 0)
+    for scene in ("lake-immersed", "lake-step"):
+        p = jaxsph.setup(scene, 40, scheme=f"{path}:chen_noelle", jitter=0.45, seed=3)
+        r = p.rollout(200)
+        np.testing.assert_array_equal(np.asarray(r.state.h), np.asarray(p.state0.h))
+        assert np.all(np.asarray(r.state.q) == 0)
