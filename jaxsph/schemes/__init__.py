@@ -22,7 +22,7 @@ from .._defaults import DEFAULT_SCHEME
 from .._errors import JaxsphError
 from .._user_files import is_file_spec, load_named
 from ._pairs import DRY_DEPTH, FILM_DEPTH, Fields, Tendency, fields
-from ._scheme import Scheme
+from ._scheme import CLAIMS, Scheme
 from .pairwise import PairTerms, pairwise, reconstruction_terms
 from .hydrodynamic import HYDRODYNAMIC
 from .hydrostatic import FV, HYDROSTATIC
@@ -51,6 +51,6 @@ def get_scheme(name: str | Scheme) -> Scheme:
                           f"(variants: {', '.join(VARIANTS)}), or path/to/file.py:NAME") from None
 
 
-__all__ = ["DEFAULT_SCHEME", "DRY_DEPTH", "FILM_DEPTH", "Fields", "PairTerms", "SCHEMES", "Scheme", "Tendency",
+__all__ = ["CLAIMS", "DEFAULT_SCHEME", "DRY_DEPTH", "FILM_DEPTH", "Fields", "PairTerms", "SCHEMES", "Scheme", "Tendency",
            "pairwise", "reconstruction_terms",
            "VARIANTS", "WB_AUTODIFF", "WB_XLA", "fields", "get_scheme"]

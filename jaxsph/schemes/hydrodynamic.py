@@ -242,4 +242,5 @@ HYDRODYNAMIC = Scheme("hydrodynamic", hydrodynamic, KernelGradients(),
                       "fully well balanced: moving steady states (constant q and Bernoulli head) "
                       "exact; hydrostatic near Fr = 1 and at fronts; mass conservative",
                       share=hydrodynamic_pairs, orders=(1,), blocks=True,
+                      claims=("lake-at-rest", "wet-dry-lake", "moving-steady", "positive", "mass"),
                       threads_from=10_000)  # heavy kernels: every core pays from 1e4 (measured: docs/lab-notes.md)

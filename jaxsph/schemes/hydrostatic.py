@@ -45,11 +45,13 @@ def hydrostatic_pair(L: Fields, R: Fields, g, flux, midpoints=None) -> PairTerms
 
 #: the hydrostatic-reconstruction tendency (see the module docstring)
 hydrostatic = pairwise(hydrostatic_pair)
+#: what hydrostatic and fv claim
+CLAIMS = frozenset(("lake-at-rest", "wet-dry-lake", "positive", "mass"))
 
 
 HYDROSTATIC = Scheme("hydrostatic", hydrostatic, KernelGradients(),
                      "Audusse hydrostatic reconstruction per pair; well balanced, mass conservative",
-                     orders=(1, 2), blocks=True)
+                     orders=(1, 2), blocks=True, claims=CLAIMS)
 FV = Scheme("fv", hydrostatic, Voronoi(),
             "first-order finite volumes + hydrostatic reconstruction on the Voronoi cells",
-            orders=(1, 2), blocks=True)
+            orders=(1, 2), blocks=True, claims=CLAIMS)

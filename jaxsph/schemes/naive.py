@@ -35,4 +35,4 @@ naive = pairwise(naive_pair)
 
 NAIVE = Scheme("naive", naive, KernelGradients(),
                "physical HLL + pointwise source; not well balanced (error O(dx))",
-               orders=(1, 2), blocks=True)
+               orders=(1, 2), blocks=True, claims=("positive", "mass"))

@@ -73,4 +73,4 @@ def poster(f: Fields, op: PairOperator, g, flux) -> Tendency:
 
 POSTER = Scheme("poster", poster, KernelGradients(),
                 "the poster's source term; balanced where Xbar exists (lattice), not on disordered particles",
-                datum_free=False, orders=(1,))
+                datum_free=False, orders=(1,), claims=("positive", "mass"))

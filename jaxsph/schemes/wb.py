@@ -196,11 +196,13 @@ def wb_autodiff(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
 
 
 SUMMARY = "well balanced on any particle set (wet/dry too); mass conservative"
-WB = Scheme("wb", wb, KernelGradients(), SUMMARY, orders=(1, 2), blocks=True, native=True)
+#: what wb claims (and wb-xla and wb-autodiff, the same scheme)
+CLAIMS = frozenset(("lake-at-rest", "wet-dry-lake", "positive", "mass"))
+WB = Scheme("wb", wb, KernelGradients(), SUMMARY, orders=(1, 2), blocks=True, native=True, claims=CLAIMS)
 #: ``setup(..., scheme="wb-xla")``: ``wb`` without the compiled kernel
 WB_XLA = Scheme("wb-xla", wb_xla, KernelGradients(), SUMMARY + " (XLA code only)", orders=(1, 2),
-                blocks=True)
+                blocks=True, claims=CLAIMS)
 #: ``setup(..., scheme="wb-autodiff")``: ``wb`` with JAX's own derivatives (forward mode works)
 WB_AUTODIFF = Scheme("wb-autodiff", wb_autodiff, KernelGradients(),
                      SUMMARY + " (JAX's own derivatives: forward mode works)", orders=(1, 2),
-                     blocks=True)
+                     blocks=True, claims=CLAIMS)

@@ -26,8 +26,12 @@ Criteria (a run passes when every check that applies to its case holds):
 * ``energy`` (dam breaks: a step in depth at rest between walls, whose exact entropy solution
   loses energy): ``E <= E0 (1 + 1e-12)`` (float64), ``E <= E0 (1 + 1e3 eps32)`` (float32);
 * ``rest`` (lakes at rest): ``max_i |H_i - H_i(0)| <= 1e-13`` m and ``max_i |q_i| <= 1e-13``
-  m^2/s over every step (float64), both ``<= 1e3 eps32 max_i H_i(0)`` (float32); not for schemes
-  the README does not claim to keep that lake at rest (``Case.unbalanced``).
+  m^2/s over every step (float64), both ``<= 1e3 eps32 max_i H_i(0)`` (float32).
+
+A scheme is judged against its own claims (``Scheme.claims``): ``rest`` applies to those that
+claim ``wet-dry-lake`` (the lakes here are emerged), ``mass`` to those that claim ``mass``
+(:data:`~jaxsph.studies.stability_cases.CLAIMED_BY`); a scheme of one's own claims nothing unless
+it says so.
 
 "The narrowest kernel the neighbourhood allows" (:func:`narrowest_ratio`): the support radius
 ``kappa l`` must reach the neighbouring particle across the widest gap (ghost mirrors included),
@@ -60,8 +64,8 @@ from ..stepping.integrators import get_integrator
 from ..stepping.step import cfl_attempt, cfl_step, keep_if, step
 from ._workers import process_pool
 from . import tables
-from .stability_cases import (ALL_INTEGRATORS, ALL_SCHEMES, CASES, CHECKS, DRY_DAM, KERNEL_SCHEMES,
-                              NOT_WET_DRY_BALANCED, Case, narrowest_ratio)
+from .stability_cases import (ALL_INTEGRATORS, ALL_SCHEMES, CASES, CHECKS, CLAIMED_BY, DRY_DAM, KERNEL_SCHEMES,
+                              Case, narrowest_ratio)
 
 COLUMNS = ("case", "scheme", "integrator", "finite", "min_h", "mass_rel_change",
            "energy_rel_change", "rest_drift", "steps", "passed")
@@ -285,8 +289,8 @@ def _user_schemes(schemes) -> tuple:
 
 def _takes(case: Case, scheme) -> bool:
     """Whether a user's ``scheme`` runs in ``case``: in every case open to all schemes, and in
-    those open to the kernel schemes where its weights are not ``fv``'s Voronoi cells. A user's
-    scheme claims nothing yet, so every check of the case applies to it."""
+    those open to the kernel schemes where its weights are not ``fv``'s Voronoi cells; it is
+    judged against its own claims, as every scheme is."""
     if case.schemes == ALL_SCHEMES:
         return True
     return case.schemes == KERNEL_SCHEMES and not isinstance(scheme.weights, Voronoi)
@@ -385,7 +389,8 @@ CRITERIA = (
     f"Criteria: finite, min h >= 0 after every step; mass |M - M0|/M0 <= {MASS_TOL:.0e} with "
     f"closed boundaries; dam-break energy E <= E0 (1 + {ENERGY_TOL:.0e}); lake drift "
     f"max |H - H0| <= {REST_TOL:.0e} m and max |q| <= {REST_TOL:.0e} m^2/s over every step "
-    f"(not for naive, poster: not claimed balanced on wet/dry lakes). float32: {FLOAT32_TOL:.2e} = 1e3 eps32 "
+    f"(only for schemes that claim it: each scheme is judged against its own claims, and naive and "
+    f"poster do not claim wet/dry lakes). float32: {FLOAT32_TOL:.2e} = 1e3 eps32 "
     "relative (drift: times max H0). '-': the check does not apply to the case."
 )
 
@@ -428,5 +433,5 @@ def write_stability(rows, out_dir) -> tuple:
     return csv_path, md_path
 
 
-__all__ = ["CASES", "CHECKS", "COLUMNS", "Case", "DRY_DAM", "NOT_WET_DRY_BALANCED", "Row", "narrowest_ratio",
+__all__ = ["CASES", "CHECKS", "CLAIMED_BY", "COLUMNS", "Case", "DRY_DAM", "Row", "narrowest_ratio",
            "run_case", "stability_study", "tracked_run", "write_stability"]

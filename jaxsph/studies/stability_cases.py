@@ -15,7 +15,7 @@ from .._errors import JaxsphError
 from ..api import DEFAULT_CFL, DEFAULT_RATIO
 from ..scenes import get_scene
 from ..scenes.adversarial import BEACH, CLIFF, DOUBLE_RAREFACTION, DRY_DAM, STEP_FLOW
-from ..schemes import SCHEMES
+from ..schemes import SCHEMES, get_scheme
 from ..space.kernels import DEFAULT_KERNEL, get_kernel
 from ..stepping.integrators import INTEGRATORS
 
@@ -24,9 +24,10 @@ CHECKS = ("mass", "energy", "rest")
 NARROW_MARGIN = 1.1
 ALL_SCHEMES = tuple(SCHEMES)
 ALL_INTEGRATORS = tuple(INTEGRATORS)
-#: schemes not claimed to keep a wet/dry lake at rest (``naive`` fails everywhere, ``poster`` on
-#: wet/dry lakes): the rest check does not apply to them
-NOT_WET_DRY_BALANCED = ("naive", "poster")
+#: the claim (``Scheme.claims``) that makes a check apply to a scheme's run: a scheme is judged
+#: against what it claims (``naive`` and ``poster`` do not claim to keep a wet/dry lake at rest);
+#: the other checks apply to every scheme
+CLAIMED_BY = {"rest": "wet-dry-lake", "mass": "mass"}
 #: schemes whose pair weights come from the kernel (``fv`` is nearest-neighbour: no kernel width)
 KERNEL_SCHEMES = tuple(s for s in ALL_SCHEMES if s != "fv")
 
@@ -39,8 +40,7 @@ class Case:
     version. ``ratio = "narrowest"`` takes :func:`narrowest_ratio`. ``checks`` is a subset of
     ``("mass", "energy", "rest")`` (see the module docstring); ``quick_pairs`` are the
     ``(scheme, integrator)`` pairs the quick sweep runs. ``dt`` fixes the step (no CFL).
-    ``unbalanced`` lists schemes that run the case without the ``rest`` check (they are not
-    claimed to keep that lake at rest). ``known_failures`` maps ``(scheme, integrator)`` to
+    A check in :data:`CLAIMED_BY` applies to the schemes that make its claim. ``known_failures`` maps ``(scheme, integrator)`` to
     the reason a baseline is not run on this case (it fails there; :func:`known_failures`
     lists them in the study's output, so they are not hidden).
     """
@@ -62,7 +62,6 @@ class Case:
     integrators: tuple = ALL_INTEGRATORS
     checks: tuple = ()
     quick_pairs: tuple = ()
-    unbalanced: tuple = ()
     seed: int = 0
     known_failures: tuple = ()  # ((scheme, integrator, reason), ...)
 
@@ -73,9 +72,11 @@ class Case:
         if unknown:
             raise JaxsphError(f"case {self.name!r}: unknown checks {sorted(unknown)}; choose from {CHECKS}")
 
-    def checks_for(self, scheme: str) -> tuple:
-        """The checks that apply to a run of this case with ``scheme``."""
-        return tuple(c for c in self.checks if not (c == "rest" and scheme in self.unbalanced))
+    def checks_for(self, scheme) -> tuple:
+        """The checks that apply to a run of this case with ``scheme`` (a name or a
+        :class:`~jaxsph.schemes.Scheme`): those it claims (:data:`CLAIMED_BY`) and the others."""
+        claims = get_scheme(scheme).claims
+        return tuple(c for c in self.checks if c not in CLAIMED_BY or CLAIMED_BY[c] in claims)
 
     def sized(self, quick: bool) -> "Case":
         """The quick version (small N, short run) or the case itself."""
@@ -90,7 +91,7 @@ CASES = (
     Case("dry-dam", DRY_DAM, 200, 50, t_final=20.0, quick_t_final=3.0,
          checks=("mass", "energy"), quick_pairs=(("wb", "ssprk2"), ("poster", "euler"))),
     Case("lake-emerged-100k", "lake-emerged", 100, 50, steps=100_000, quick_steps=2000,
-         checks=("mass", "rest"), unbalanced=NOT_WET_DRY_BALANCED,
+         checks=("mass", "rest"),
          quick_pairs=(("hydrostatic", "ssprk3"),)),
     Case("double-rarefaction", DOUBLE_RAREFACTION, 200, 50, t_final=10.0, quick_t_final=2.0,
          checks=("mass",), quick_pairs=(("naive", "euler"),)),
@@ -121,7 +122,7 @@ CASES = (
     Case("dry-dam-float32", DRY_DAM, 200, 50, t_final=20.0, quick_t_final=3.0,
          dtype="float32", checks=("mass", "energy"), quick_pairs=(("naive", "ssprk3"),)),
     Case("lake-emerged-float32", "lake-emerged", 100, 50, steps=100_000, quick_steps=2000,
-         dtype="float32", checks=("mass", "rest"), unbalanced=NOT_WET_DRY_BALANCED,
+         dtype="float32", checks=("mass", "rest"),
          quick_pairs=(("wb", "euler"),)),
 )
 

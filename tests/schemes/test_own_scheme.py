@@ -7,6 +7,7 @@ The scheme here is ``hydrostatic``'s tendency under another name, so its values 
 ``hydrostatic``'s bit for bit (the same operations in the same order).
 """
 
+import dataclasses
 import re
 
 import numpy as np
@@ -94,7 +95,11 @@ def test_the_studies_label_a_users_scheme_by_its_name_and_run_it(own_file):
     assert len(runs) >= 5 and all(scheme is mine for _, scheme, _ in runs)
     case, scheme, integrator = next(r for r in runs if r[0].name == "lake-emerged-100k")
     row = stability.run_case(case, scheme, integrator)
-    assert row.scheme == "mine" and row.passed  # hydrostatic keeps the wet/dry lake at rest
+    # it claims nothing, so it is not judged on the lake
+    assert row.scheme == "mine" and row.passed and row.rest_drift is None and row.mass_rel_change is None
+    claimed = dataclasses.replace(mine, name="mine-claims", claims=("wet-dry-lake", "mass"))
+    row = stability.run_case(case, claimed, integrator)
+    assert row.passed and row.rest_drift == 0 and row.mass_rel_change == 0
     full = stability.plan(quick=False, schemes=[mine, "wb"], integrators="euler")
     assert {getattr(s, "name", s) for _, s, _ in full} == {"mine", "wb"}
     with pytest.raises(jaxsph.JaxsphError, match="leaves no run"):
@@ -143,3 +148,26 @@ def test_the_readmes_pairwise_scheme_runs_from_a_file(tmp_path, capsys):
         r = p.rollout(200)
         np.testing.assert_array_equal(np.asarray(r.state.h), np.asarray(p.state0.h))
         assert np.all(np.asarray(r.state.q) == 0)
+
+
+def test_claims_are_names_and_the_built_in_ones_match_the_readme_table():
+    """A claim outside ``CLAIMS`` is refused; each built-in scheme claims the lakes exactly where
+    the README's table says "exact" on jittered particles and on the wet/dry lake."""
+    from pathlib import Path
+
+    with pytest.raises(jaxsph.JaxsphError, match=r"unknown claims \['balanced'\]"):
+        jaxsph.schemes.Scheme("x", None, None, "", claims=("balanced",))
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    lines = readme.split("| scheme | lake at rest, lattice", 1)[1].split("\n\n", 1)[0].splitlines()[2:]
+    table = {}
+    for line in lines:  # scheme | lattice | jittered | wet/dry | mass | notes
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        table[cells[0].split("`")[1]] = cells
+    assert set(table) == set(jaxsph.SCHEMES)
+    for name, cells in table.items():
+        claims = jaxsph.SCHEMES[name].claims
+        assert ("lake-at-rest" in claims) == cells[2].startswith("exact"), name
+        assert ("wet-dry-lake" in claims) == cells[3].startswith("exact"), name
+        assert ("mass" in claims) == (cells[4] == "conservative"), name
+        assert "positive" in claims
+    assert {n for n, s in jaxsph.SCHEMES.items() if "moving-steady" in s.claims} == {"hydrodynamic"}

@@ -6,6 +6,7 @@ one-case study instead. The default-size study is run by hand (README, "Stabilit
 """
 
 import csv
+import dataclasses
 
 import numpy as np
 import pytest
@@ -71,10 +72,13 @@ def test_a_step_far_above_the_cfl_limit_is_reported_not_raised():
 
 
 def test_the_rest_check_fails_for_a_scheme_that_is_not_balanced():
-    """naive on the emerged lake, with the rest check forced on: the drift is far above 1e-13."""
+    """naive made to claim the wet/dry lake, on the emerged lake: the rest check applies and the
+    drift is far above 1e-13 (naive itself does not claim it, so it is not judged on it)."""
     lake = Case("lake", "lake-emerged", 40, 40, steps=300, checks=("mass", "rest"))
-    row = run_case(lake, "naive", "euler")
-    assert row.finite and row.min_h >= 0
+    assert run_case(lake, "naive", "euler").rest_drift is None
+    claiming = dataclasses.replace(jaxsph.SCHEMES["naive"], name="naive-claiming", claims=("wet-dry-lake", "mass"))
+    row = run_case(lake, claiming, "euler")
+    assert row.finite and row.min_h >= 0 and row.scheme == "naive-claiming"
     assert row.rest_drift > 1e-6 and not row.passed
     assert any("lake drifted" in f for f in row.failures)
     # the same case with the default scheme is exact
