@@ -306,25 +306,54 @@ def test_an_interrupted_write_keeps_the_previous_file(tmp_path, monkeypatch):
     assert (tmp_path / "plain.npz").is_file() and isinstance(r, Result)
 
 
+def _interrupt_when_running(args, past_t: float):
+    """Start ``python -m jaxsph ARGS`` (with its progress bar), send SIGINT once the bar shows the
+    run past ``t = past_t`` (not after a fixed sleep: on a loaded machine start-up and compiling
+    can take longer than any sleep), and return ``(returncode, stderr)``. Either wait is bounded,
+    so a hang fails the test instead of stalling it."""
+    import re
+    import signal
+    import threading
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "jaxsph", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=cli_env())
+    seen, running = [], threading.Event()
+
+    def read():  # the bar redraws its line with "\r": read it as it comes
+        for chunk in iter(lambda: proc.stderr.read(1), ""):
+            seen.append(chunk)
+            if chunk == ")":
+                times = re.findall(r"t = ([0-9.e+-]+) /", "".join(seen[-200:]))
+                if times and float(times[-1]) > past_t:
+                    running.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    deadline = time.monotonic() + 300
+    while not running.is_set() and proc.poll() is None and time.monotonic() < deadline:
+        running.wait(0.1)
+    assert running.is_set(), (proc.poll(), "".join(seen)[-2000:])
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=120)
+    finally:
+        proc.kill()
+    reader.join(timeout=10)
+    return proc.returncode, "".join(seen)
+
+
 def test_sigint_during_a_long_run_leaves_the_previous_output(tmp_path):
     """issue 33's acceptance: SIGINT during a long ``--save-every`` run ends with one line and
     exit status 130, and leaves the output file as it was (complete and loadable)."""
-    import signal
-    import time
-
     out = tmp_path / "run.npz"
     first = run_cli("run", "dam-stoker", "--particles", "60", "--t-final", "0.5", "--out", str(out), "--quiet")
     assert first.returncode == 0, first.stderr
     before = np.load(out)["h"].copy()
-    proc = subprocess.Popen([sys.executable, "-m", "jaxsph", "run", "dam-stoker", "--particles", "4000",
-                             "--t-final", "1e4", "--save-every", "1", "--max-steps", "100000000",
-                             "--out", str(out), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cli_env())
-    time.sleep(8)  # past start-up and compiling, inside the run
-    assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
+    code, stderr = _interrupt_when_running(["run", "dam-stoker", "--particles", "4000", "--t-final", "1e4",
+                                            "--save-every", "1", "--max-steps", "100000000", "--out", str(out)],
+                                           past_t=0.0)
+    assert code == 130, stderr
     assert stderr.strip().splitlines()[-1] == "jaxsph: interrupted"
     assert "Traceback" not in stderr
     assert np.array_equal(np.load(out)["h"], before)
@@ -334,26 +363,18 @@ def test_sigint_during_a_long_run_leaves_the_previous_output(tmp_path):
 def test_save_partial_keeps_an_interrupted_run(tmp_path):
     """issue 33: with ``--save-partial``, SIGINT during a long ``--save-every`` run writes what the
     run had done: a loadable file marked ``complete = False`` whose frames and time agree."""
-    import signal
-    import time
-
     out = tmp_path / "part.npz"
-    proc = subprocess.Popen([sys.executable, "-m", "jaxsph", "run", "dam-stoker", "--particles", "2000",
-                             "--t-final", "1e4", "--save-every", "0.5", "--max-steps", "100000000",
-                             "--out", str(out), "--quiet", "--save-partial"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cli_env())
-    time.sleep(12)  # past start-up and compiling, some frames into the run
-    assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
+    code, stderr = _interrupt_when_running(["run", "dam-stoker", "--particles", "2000", "--t-final", "1e4",
+                                            "--save-every", "0.5", "--max-steps", "100000000", "--out", str(out),
+                                            "--save-partial"], past_t=1.0)
+    assert code == 130, stderr
     lines = stderr.strip().splitlines()
     assert lines[-1] == "jaxsph: interrupted" and "wrote the run's part up to t = " in lines[-2], stderr
     assert "Traceback" not in stderr
     saved = np.load(out)
     assert not bool(saved["complete"])
     times = saved["times"]
-    assert 0 < float(saved["t"]) < 1e4 and len(times) >= 2 and times[-1] <= float(saved["t"])
+    assert 0 < float(saved["t"]) < 1e4 and len(times) >= 3 and times[-1] <= float(saved["t"])
     assert np.allclose(times, 0.5 * np.arange(len(times)), rtol=0, atol=1e-12)
     assert saved["history_h"].shape == (len(times), 2000) and np.all(np.isfinite(saved["h"]))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["part.npz"]
