@@ -268,8 +268,11 @@ def run(problem: Problem, *, integrator=None, t_final=None, cfl=DEFAULT_CFL,
     except (KeyboardInterrupt, JaxsphError) as stop:
         done = getattr(stop, "integration", None)
         if done is not None:  # the run had started: keep what it did for the caller
-            stop.partial_result = _result(problem, done, integrator, compile_time, save_every,
-                                          complete=False)
+            try:
+                stop.partial_result = _result(problem, done, integrator, compile_time, save_every,
+                                              complete=False)
+            except Exception:  # keeping it must not hide why the run stopped
+                pass
         raise
     return _result(problem, out, integrator, compile_time, save_every)
 
