@@ -37,7 +37,7 @@ def _listing() -> str:
     no backend)."""
     from .effects import EFFECTS, describe
     from .scenes import SCENES
-    from .schemes import SCHEMES, VARIANTS, wb_kernel
+    from .schemes import CLAIMS, SCHEMES, VARIANTS, wb_kernel
     from .schemes.fluxes import FLUXES
     from .space.kernels import KERNELS
     from .space.reconstruction import LIMITERS
@@ -50,7 +50,8 @@ def _listing() -> str:
     lines.append("  (or your own: jaxsph run path/to/file.py:NAME, NAME a jaxsph.Scene)")
     lines.append("schemes:")
     lines += [f"  {name:20s} {'(default) ' if name == DEFAULT_SCHEME else ''}{s.summary} "
-              f"[weights {s.weights.name}]" for name, s in SCHEMES.items()]
+              f"[weights {s.weights.name}; claims {', '.join(c for c in CLAIMS if c in s.claims) or 'nothing'}]"
+              for name, s in SCHEMES.items()]
     lines.append("weights:      " + ", ".join(WEIGHTS)
                  + "   (default: the scheme's on a lattice, fvpm for sph on other particle sets)")
     lines.append("kernels:      " + ", ".join(KERNELS) + f"   (default {DEFAULT_KERNEL})")

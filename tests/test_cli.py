@@ -147,7 +147,9 @@ def test_list(capsys):
     for word in ["lake-emerged", "bump-shock", "dam-ritter", "wb", "poster", "naive",
                  "hydrostatic", "fv", "fvpm", "wendland-c2", "cubic-spline", "ssprk3"]:
         assert word in text
-    assert ("wb kernel:    compiled" if wb_kernel.available() else "wb kernel:    not built") in text
+    assert ("wb kernel:    compiled" if wb_kernel.available() else "wb kernel:    not used (") in text
+    assert "[weights sph; claims lake-at-rest, wet-dry-lake, positive, mass]" in text  # wb's line
+    assert "[weights sph; claims positive, mass]" in text  # naive's and poster's
 
 
 @pytest.mark.parametrize("args, message", [
