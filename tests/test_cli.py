@@ -318,12 +318,14 @@ def _interrupt_when_running(args, past_t: float):
     import threading
     import time
 
-    # SIGINT at its default in the child: a test run started in the background of a
-    # non-interactive shell inherits SIGINT ignored, and Python then installs no KeyboardInterrupt
-    # handler (such a run went on to its end: exit 0 after SIGINT)
-    proc = subprocess.Popen([sys.executable, "-m", "jaxsph", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=cli_env(),
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    # the command with Python's own Ctrl-C handler: a test run started in the background of a
+    # non-interactive shell inherits SIGINT ignored, and Python then installs no handler (such a
+    # run went on to its end: exit 0 after SIGINT). Set in the child's code, not in a
+    # preexec_fn, which would fork this multithreaded process.
+    start = ("import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+             "from jaxsph.cli import console; console()")
+    proc = subprocess.Popen([sys.executable, "-c", start, *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=cli_env())
     seen, running = [], threading.Event()
 
     def read():  # the bar redraws its line with "\r": read it as it comes
