@@ -106,13 +106,13 @@ class Rain:
             return
         times = np.linspace(0.0, float(t_final), 1025).astype(dtype)
         values = np.asarray(call_user_code("rain schedule(t)", jax.jit(jax.vmap(self.schedule)), times))
+        values = values.reshape(len(times), -1)  # one row per time (one value, or one per particle)
         bad = ~np.isfinite(values) | (values < 0)
         if np.any(bad):
-            first = int(np.argmax(bad.reshape(len(times), -1).any(axis=1)))
-            value = values.reshape(len(times), -1)[first]
-            value = value[~np.isfinite(value) | (value < 0)][0]
-            raise JaxsphError(f"rain schedule(t) is {float(value):g} at t = {float(times[first]):g}: the "
-                              "factor must be finite and non-negative (rain cannot remove water)")
+            first = int(np.argmax(bad.any(axis=1)))
+            raise JaxsphError(f"rain schedule(t) is {float(values[first][bad[first]][0]):g} at t = "
+                              f"{float(times[first]):g}: the factor must be finite and non-negative "
+                              "(rain cannot remove water)")
 
     def intensity(self, t, rate):
         """``R(t)`` at the particles (or a scalar for uniform rain)."""
