@@ -152,12 +152,15 @@ def _parser() -> argparse.ArgumentParser:
                            "beside the others")
 
     study = sub.add_parser("study", help="run a study (stability: adversarial cases, every scheme "
-                                         "x integrator; accuracy-cost: errors against wall time)")
-    study.add_argument("study", metavar="STUDY", help="which study: stability or accuracy-cost")
+                                         "x integrator; accuracy-cost: errors against wall time; "
+                                         "well-balance: every scheme judged by its own claims)")
+    study.add_argument("study", metavar="STUDY",
+                       help="which study: stability, accuracy-cost or well-balance")
     study.add_argument("--quick", action="store_true", help="a small version (about a minute)")
     study.add_argument("--out", default=None, help="write the study's files to folder DIR "
                        "(stability: stability.csv, stability.md; accuracy-cost: runs.csv, orders.md, "
-                       "work-precision.png)")
+                       "work-precision.png; well-balance: report.md, runs.csv, lake-deviation.png, "
+                       "convergence.png, profiles.png)")
     study.add_argument("--schemes", default=None, help="comma-separated schemes, names or FILE.py:NAME "
                                                        "(default: all built-in ones)")
     study.add_argument("--integrators", default=None, help="comma-separated integrators (default: all; "
@@ -172,6 +175,9 @@ def _parser() -> argparse.ArgumentParser:
     study.add_argument("--jitters", default=None, help="accuracy-cost: comma-separated jitters (default 0)")
     study.add_argument("--ratios", default=None, help="accuracy-cost: comma-separated kernel ratios l/dx (default 1.3)")
     study.add_argument("--repeats", type=int, default=3, help="accuracy-cost: timed runs per point (median; default 3)")
+    study.add_argument("--particles", default=None, metavar="FILE",
+                       help="well-balance: positions of a particle set of your own for the lakes "
+                            "(.npy, or text with one number per line, inside (0, 25))")
     study.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                        help="processes running the cases (default: 2, or 1 on one core)")
     study.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -281,7 +287,7 @@ def _run(args) -> None:
         print(f"L1 error of h against the exact solution: {r.l1_error():.4e}")
 
 
-STUDIES = ("stability", "accuracy-cost")
+STUDIES = ("stability", "accuracy-cost", "well-balance")
 ACCURACY_ONLY = ("scenes", "sizes", "orders", "limiters", "weights", "jitters", "ratios")
 
 
@@ -323,6 +329,40 @@ def _accuracy_cost(args) -> int:
     return 0
 
 
+def _particles_file(path: str):
+    """The particle set of ``--particles FILE`` on the lakes' domain (0, 25)."""
+    import numpy as np
+
+    from .space.particles import from_positions
+
+    try:
+        x = np.load(path) if path.endswith(".npy") else np.loadtxt(path, ndmin=1)
+    except (OSError, ValueError) as error:
+        raise JaxsphError(f"--particles {path!r}: cannot read positions ({error})") from None
+    try:
+        return from_positions(np.asarray(x, dtype=np.float64).ravel(), (0.0, 25.0))
+    except JaxsphError as error:
+        raise JaxsphError(f"--particles {path!r}: {error}") from None
+
+
+def _well_balance(args) -> int:
+    """``jaxsph study well-balance``: print the summary, write the files, exit 1 when a scheme
+    fails one of its own claims."""
+    from .studies.well_balance import markdown, well_balance_study, write_report
+
+    given = [name for name in ACCURACY_ONLY + ("integrators",) if getattr(args, name) is not None]
+    if given:
+        raise JaxsphError(f"--{given[0]} does not apply to the well-balance study")
+    particles = None if args.particles is None else _particles_file(args.particles)
+    report = well_balance_study(args.schemes, quick=args.quick, particles=particles,
+                                workers=args.workers, progress=not args.quiet)
+    print(markdown(report))
+    if args.out is not None:
+        for path in write_report(report, args.out):
+            print(f"wrote {path}")
+    return 0 if report.passed else 1
+
+
 def _study(args) -> int:
     """``jaxsph study stability`` (print the table, write the files, exit 1 if a run failed) or
     ``jaxsph study accuracy-cost``."""
@@ -340,8 +380,12 @@ def _study(args) -> int:
             existing = existing.parent
         if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
             raise JaxsphError(f"--out: cannot create or write the folder {str(out.resolve())!r}")
+    if args.particles is not None and args.study != "well-balance":
+        raise JaxsphError("--particles applies to the well-balance study only")
     if args.study == "accuracy-cost":
         return _accuracy_cost(args)
+    if args.study == "well-balance":
+        return _well_balance(args)
     from .studies.stability import CRITERIA, markdown_table, stability_study, summary, write_stability
 
     given = [name for name in ACCURACY_ONLY if getattr(args, name) is not None]
