@@ -48,6 +48,7 @@ _WHERE = {
     ".studies.fits": ("Bump", "EffectCoefficient", "InitialDepth", "KernelWidth", "Topography", "lake_at_rest"),
     ".studies.observations": ("FinalState", "Gauges", "Snapshots"),
     ".studies.stability": ("stability_study",),
+    ".studies.well_balance": ("well_balance_study",),
     "._cache": ("use_compilation_cache",),
 }
 #: ``{public name: (module, name there)}``
@@ -84,4 +85,5 @@ __all__ = [
     "get_weights",
     "integrate", "jittered", "lattice", "load_scene_file", "make_model", "rollout", "run",
     "setup", "simulate", "stability_study", "status", "step", "use_compilation_cache", "water_budget",
+    "well_balance_study",
 ]

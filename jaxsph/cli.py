@@ -356,9 +356,10 @@ def _well_balance(args) -> int:
     particles = None if args.particles is None else _particles_file(args.particles)
     report = well_balance_study(args.schemes, quick=args.quick, particles=particles,
                                 workers=args.workers, progress=not args.quiet)
-    print(markdown(report))
+    command = "jaxsph " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["study"] else None
+    print(markdown(report, command))
     if args.out is not None:
-        for path in write_report(report, args.out):
+        for path in write_report(report, args.out, command):
             print(f"wrote {path}")
     return 0 if report.passed else 1
 

@@ -22,6 +22,30 @@ weights, the boundaries (ghost particles) and the sums::
     dq_i/dt = -2 sum_j w_j T_ij Psi_ij          (T seen from i)
     rate_i  =  2 sum_j w_j |Psi_ij| lambda_ij
 
+Per-particle quantities. A scheme may need, before its pair terms, a quantity of each particle
+computed once from the fields or from the particle's neighbourhood (the poster's ``Xbar_i`` is
+one). ``pairwise(pair, per_particle)`` takes it::
+
+    per_particle(fields, operator, g) -> P
+    pair(L, R, g, flux, midpoints, PL, PR) -> PairTerms
+
+    T_ij = T(U_i, U_j, P_i, P_j),  the sums above unchanged
+
+``P`` is a pytree of arrays (one array, a tuple, a NamedTuple, ...), each with one entry per
+particle of the extended set, ghosts included: length ``len(fields.h) = n + 2 K`` (``n =
+operator.n`` interior particles, ``K = operator.offsets`` stencil rows); any other length is
+refused with one :class:`~jaxsph.JaxsphError` line. ``per_particle`` runs once per evaluation of
+the tendency, on the particle fields (also at second order, never on the midpoint states). For
+row ``k``, whose pairs are ``(a, a + k)`` with ``a = 0 .. n + K - 1``, the pair function gets
+``PL = P[a]`` and ``PR = P[a + k]`` leaf by leaf, sliced exactly as ``L`` and ``R``. A
+neighbourhood quantity is built with the tendency's own tools, importable from here:
+``rows(fields, K, n)`` (the ``(L, R)`` of each row) and ``pair_sum(operator, left, right)``
+(``sum_j w_j T_ij Psi_ij`` at the ``n`` interior particles, from lists over the rows of ``T`` seen
+from each end). Put such interior values into an extended array, choosing the ghosts' values,
+e.g. ``fields.X.at[K:K + n].set(xbar)``. A ``P`` that reads neighbours needs the whole set: do not
+declare ``Scheme(blocks=True)`` for it (a block's window would compute ``P`` at its edges from
+too few neighbours). Without ``per_particle`` the call stays ``pair(L, R, g, flux, midpoints)``.
+
 A pair at rest must give exact zeros for a lake at rest to stay at rest: write the momentum
 term in difference form (:func:`reconstruction_terms` does, for any reconstructed depths).
 ``hydrostatic``, ``fv`` and ``naive`` are written this way (:mod:`jaxsph.schemes.hydrostatic`,
@@ -32,10 +56,12 @@ from __future__ import annotations
 
 from typing import Callable, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
+from .._errors import JaxsphError
 from .._stored import stored_then
-from ..space.operators import PairOperator
+from ..space.operators import PairOperator, pair_sum
 from ._pairs import (Fields, Tendency, conservative_sums, pair_terms, reconstructed, reconstruction_inputs,
                      rows)
 
@@ -49,22 +75,42 @@ class PairTerms(NamedTuple):
     speed: jnp.ndarray
 
 
-def pairwise(pair: Callable) -> Callable:
+def pairwise(pair: Callable, per_particle: Callable | None = None) -> Callable:
     """The tendency ``(fields, operator, g, flux, pairs=None) -> Tendency`` of the scheme whose
-    pair function is ``pair`` (see the module docstring); ``.pair`` holds it."""
+    pair function is ``pair``, with per-particle quantities from ``per_particle`` if given (see
+    the module docstring); ``.pair`` and ``.per_particle`` hold them."""
     def tendency(f: Fields, op: PairOperator, g, flux, pairs=None) -> Tendency:
-        terms = []
         pair_rows = rows(f, op.offsets, op.n)
-        for (L, R), rec in zip(pair_rows, pairs or [None] * len(pair_rows)):
+        per_row = [()] * len(pair_rows)  # no per-particle quantities: nothing more to pass
+        if per_particle is not None:
+            per_row = _particle_rows(per_particle, per_particle(f, op, g), f.h.shape[0], op.offsets, op.n)
+        terms = []
+        for (L, R), rec, sides in zip(pair_rows, pairs or [None] * len(pair_rows), per_row):
             midpoints = None if rec is None else reconstructed(rec, L, R)
-            terms.append(PairTerms(*pair(L, R, g, flux, midpoints)))
+            terms.append(PairTerms(*pair(L, R, g, flux, midpoints, *sides)))
         mass, mom_l, mom_r, speed = ([t[i] for t in terms] for i in range(4))
         return stored_then(conservative_sums(op), (mass, mom_l, mom_r, speed), f.h)
 
     tendency.pair = pair
+    tendency.per_particle = per_particle
     tendency.__name__ = getattr(pair, "__name__", "pairwise")
     tendency.__doc__ = getattr(pair, "__doc__", None)
     return tendency
+
+
+def _particle_rows(per_particle, P, size: int, offsets: int, n: int):
+    """``(PL, PR)`` of each stencil row: the pytree ``P`` that ``per_particle`` returned (arrays
+    of length ``size``, the extended set) sliced as :func:`jaxsph.schemes._pairs.rows` slices
+    the fields."""
+    name = getattr(per_particle, "__name__", "")
+    for leaf in jax.tree_util.tree_leaves(P):
+        if jnp.ndim(leaf) == 0 or jnp.shape(leaf)[0] != size:
+            raise JaxsphError(f"per_particle {name!r} returned an array of shape {jnp.shape(leaf)}; it "
+                              f"must have one entry per particle of the extended set (ghosts "
+                              f"included): length {size}")
+    m = n + offsets
+    return [(jax.tree_util.tree_map(lambda v: v[:m], P), jax.tree_util.tree_map(lambda v: v[k : k + m], P))
+            for k in range(1, offsets + 1)]
 
 
 def reconstruction_terms(L: Fields, R: Fields, h_l, h_r, g, flux) -> PairTerms:
@@ -77,4 +123,4 @@ def reconstruction_terms(L: Fields, R: Fields, h_l, h_r, g, flux) -> PairTerms:
     return PairTerms(mass, t_l - L.q * L.u, t_r - R.q * R.u, speed)
 
 
-__all__ = ["PairTerms", "pairwise", "reconstruction_inputs", "reconstruction_terms"]
+__all__ = ["PairTerms", "pair_sum", "pairwise", "reconstruction_inputs", "reconstruction_terms", "rows"]

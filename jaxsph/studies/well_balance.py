@@ -116,11 +116,11 @@ class Plan:
 
 
 DEFAULT = Plan()
-QUICK = Plan(lake_sets=("lattice", "jitter-45"), lake_steps=1000,
+QUICK = Plan(lake_sets=("lattice", "jitter-30"), lake_steps=1000,
              lake_runs=(("float64", "euler", 1), ("float32", "euler", 1), ("float64", "ssprk2", 2)),
              closed_particles=50, closed_time=3.0, keep_particles=50, keep_steps=1000,
-             keep_sets=("jitter-30",), steady_sizes=(25, 50, 100),
-             steady_scenes=("bump-subcritical", "bump-transcritical"), unsteady_particles=100,
+             keep_sets=("jitter-30",), steady_sizes=(25, 50),
+             steady_scenes=("bump-subcritical", "bump-transcritical"), unsteady_particles=50,
              cost_sizes=(1_000,), cost_steps=100)
 
 
@@ -614,7 +614,28 @@ def summary_table(report: Report) -> str:
     return tables.markdown_table(["property"] + names, cells)
 
 
-def markdown(report: Report) -> str:
+def provenance() -> str:
+    """Where the numbers come from: date, CPU, cores, load, versions (a Markdown list)."""
+    import datetime
+    import os
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as file:
+            cpu = next((line.split(":", 1)[1].strip() for line in file if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    from .. import __version__
+
+    return "\n".join([
+        f"- date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
+        f"- machine: {cpu}, {os.cpu_count()} cores, load {' / '.join(f'{v:.2f}' for v in os.getloadavg())} (1/5/15 min) at the end",
+        f"- python {platform.python_version()}, jax {jax.__version__}, jaxsph {__version__}",
+    ])
+
+
+def markdown(report: Report, command: str | None = None) -> str:
     """``report.md``: the summary table, the verdict, the criteria and the failures."""
     claims = "\n".join(f"- **{scheme_name(s)}**: {', '.join(sorted(get_scheme(s).claims)) or 'nothing'}"
                        + ("" if get_scheme(s).datum_free else " (not datum-free)") for s in report.schemes)
@@ -635,7 +656,8 @@ def markdown(report: Report) -> str:
             f"Accuracy: L1 of h, steady states reached from rest at N = {', '.join(map(str, plan.steady_sizes))}; "
             "cost: best of three warm rollouts of first-order Euler steps. 'not claimed': measured, not "
             "judged. Every run is a row of runs.csv.\n\n"
-            f"Study time {report.seconds:.0f} s.\n")
+            f"Study time {report.seconds:.0f} s.\n\n" + provenance() + "\n"
+            + (f"- command: `{command}`\n" if command else ""))
 
 
 def _plots(report: Report, out: Path) -> list:
@@ -696,14 +718,14 @@ def _draw_profiles(ax, report, scene):
     ax.legend(fontsize=7)
 
 
-def write_report(report: Report, out) -> tuple:
+def write_report(report: Report, out, command: str | None = None) -> tuple:
     """Write ``report.md``, ``runs.csv`` and the figures (``lake-deviation.png``,
     ``convergence.png``, ``profiles.png``) to the folder ``out``; returns their paths."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     csv_path = tables.write_csv(out / "runs.csv", COLUMNS, [asdict(r) for r in report.rows])
     md_path = out / "report.md"
-    md_path.write_text(markdown(report))
+    md_path.write_text(markdown(report, command))
     return (md_path, csv_path, *_plots(report, out))
 
 

@@ -18,6 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+import jaxsph  # noqa: E402
+
 from conftest import FULL  # noqa: E402
 
 NOTEBOOKS = Path(__file__).resolve().parents[2] / "notebooks"
@@ -46,7 +48,8 @@ def execute(name, monkeypatch):
     return namespace
 
 
-@pytest.mark.parametrize("name", ["quickstart.ipynb", "calibration.ipynb", "accuracy_cost.ipynb"])
+@pytest.mark.parametrize("name", ["quickstart.ipynb", "calibration.ipynb", "accuracy_cost.ipynb",
+                                  "new_scheme.ipynb"])
 def test_notebook_is_saved_clean(name):
     nb = load(name)
     kinds = {c["cell_type"] for c in nb["cells"]}
@@ -124,3 +127,36 @@ def test_accuracy_cost(monkeypatch):
     for n in ns["SIZES"]:
         err = {(r["scheme"], r["order"]): r["l1_h"] for r in rows if r["scene"] == "simple-wave" and r["n"] == n}
         assert err[("hydrostatic", 2)] < err[("hydrostatic", 1)] and err[("wb", 2)] < err[("wb", 1)]
+
+
+@FULL  # the study's verdicts on broken and sound schemes run in tests/studies/test_well_balance.py
+def test_new_scheme(monkeypatch):
+    # 200 fixed steps per lake: the mean bed's emerged lake is non-finite long before that
+    monkeypatch.setenv("JAXSPH_NOTEBOOK_STEPS", "200")
+    ns = execute("new_scheme.ipynb", monkeypatch)
+    assert ns["STEPS"] == 200 and ns["PLAN"].lake_steps == 200 and ns["N"] == 60
+    claims = {"lake-at-rest", "wet-dry-lake", "positive", "mass"}
+    # the mean pair bed fails its own wet/dry claim on the emerged lake, and only its own claims
+    report = ns["report"]
+    assert not report.passed
+    failing = {(r.scheme, r.claim, r.case) for r in report.failures}
+    assert {s for s, _, _ in failing} == {"mean-bed"}
+    assert ("mean-bed", "wet-dry-lake", "lake-emerged") in failing
+    assert any("mean-bed fails 'wet-dry-lake'" in line and "lake-emerged" in line
+               for line in report.failure_lines())
+    # its wet lakes stay exact (one pair bed for both wet depths), and mass is conserved
+    mine = [r for r in report.rows if r.scheme == "mean-bed" and r.claim in ("lake-at-rest", "mass")]
+    assert mine and all(r.judged and r.passed for r in mine)
+    # wb and hydrostatic: every claim they make judged, and kept
+    for name in ("wb", "hydrostatic"):
+        judged = [r for r in report.rows if r.scheme == name and r.judged]
+        assert {r.claim for r in judged} == claims == set(jaxsph.SCHEMES[name].claims)
+        assert all(r.passed for r in judged)
+    # one step of the emerged lake: hydrostatic does not move, the mean bed moves at the dry crest
+    moved, dry = ns["moved"], ns["dry"]
+    assert moved["hydrostatic"].max() == 0.0
+    assert moved["mean-bed"].max() > 0 and np.all(moved["mean-bed"][dry] > 0)
+    # the Chen-Noelle pair bed keeps all four claims
+    fixed = ns["fixed_report"]
+    assert fixed.passed
+    assert {r.claim for r in fixed.rows if r.judged} == claims

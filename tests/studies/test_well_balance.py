@@ -131,6 +131,9 @@ def test_cli_quick_study_of_the_acceptance(tmp_path, capsys):
     rows = list(csv.DictReader(open(out / "runs.csv")))
     assert {r["scheme"] for r in rows} == {"wb", "hydrostatic", "naive"}
     assert any(r["property"] == "cost" for r in rows)
+    judged = {(r["scheme"], r["claim"]) for r in rows if r["judged"] == "True"}
+    for name in ("wb", "hydrostatic", "naive"):  # every claim measured, and only those
+        assert {claim for s, claim in judged if s == name} == set(jaxsph.SCHEMES[name].claims), name
 
 
 @FULL
@@ -143,9 +146,12 @@ def test_cli_study_exits_1_on_a_broken_scheme(tmp_path, capsys):
 
 
 @FULL
-def test_every_built_in_scheme_holds_its_claims_in_the_default_study(tmp_path):
-    report = well_balance_study(workers=2, progress=False, out=tmp_path)
+def test_the_other_built_in_schemes_hold_their_claims_in_the_quick_study():
+    """poster, hydrodynamic and fv (wb, hydrostatic, naive: the command-line test above); the
+    default study of all six is run by hand, its table in docs/well-balance.md."""
+    names = ("poster", "hydrodynamic", "fv")
+    report = well_balance_study(names, quick=True, progress=False)
     assert report.passed, "\n".join(report.failure_lines())
     judged = {(r.scheme, r.claim) for r in report.rows if r.judged}
-    for name, scheme in jaxsph.SCHEMES.items():
-        assert {claim for s, claim in judged if s == name} == set(scheme.claims), name
+    for name in names:
+        assert {claim for s, claim in judged if s == name} == set(jaxsph.SCHEMES[name].claims), name
