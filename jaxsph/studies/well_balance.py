@@ -6,8 +6,9 @@ values and ``path/file.py:NAME`` schemes alike and measures, in compiled loops:
 * **lake at rest** (:func:`lake_runs`): the three lakes ``lake-immersed``, ``lake-emerged`` (dry
   crest) and ``lake-step`` (a discontinuous bed), each also with the bed shifted by 1, 5 and
   100 m (the datum), on the lattice, on 30 % and 45 % jittered particles and on a particle set
-  you pass; in float64 and float32; with Euler, SSP-RK2 and SSP-RK3; at first and, where the scheme
-  supports it, second order. One program per (scheme, particle set, dtype, integrator, order)
+  you pass; by default in float64 with Euler, SSP-RK2 and SSP-RK3 at first order and SSP-RK3 at
+  second order (where the scheme supports it), and in float32 with Euler (``Plan.lake_runs``
+  chooses). One program per (scheme, particle set, dtype, integrator, order)
   advances the twelve lakes as one ``vmap`` for a fixed number of steps with the fixed step
   ``dt = CFL / max_i rate_i`` of the start, and keeps, over every step, ``max_i |H_i - H_i(0)|``
   and ``max_i |q_i|``. Reported in units of ``eps * scale`` (``scale = max_i H_i(0)`` for the
@@ -99,8 +100,8 @@ class Plan:
     lake_sets: tuple = ("lattice", "jitter-30", "jitter-45")
     lake_steps: int = 10_000
     #: (dtype, integrator, order) of the lake runs; order 2 only where the scheme has it
-    lake_runs: tuple = tuple((d, i, 1) for d in ("float64", "float32") for i in ("euler", "ssprk2", "ssprk3")) \
-        + tuple(("float64", i, 2) for i in ("ssprk2", "ssprk3")) + (("float32", "ssprk3", 2),)
+    lake_runs: tuple = (("float64", "euler", 1), ("float64", "ssprk2", 1), ("float64", "ssprk3", 1),
+                        ("float32", "euler", 1), ("float64", "ssprk3", 2))
     closed: bool = True  # the mass, positivity and momentum runs
     closed_particles: int = 200
     closed_time: float = 20.0
@@ -168,15 +169,10 @@ def _judge(row: Row, claims, ok: bool, why: str = "") -> Row:
 # -- lakes at rest -----------------------------------------------------------------------------
 
 
-_LAKE_PROGRAMS: dict = {}
-
-
 def _lake_program(model, integrator: str, chunks: int, every: int):
-    """The compiled lake sweep of ``model``: members ``(state, extended topography)``, vmapped;
-    ``chunks * every`` fixed steps, ``(max |H - H0|, max |q|)`` kept after each chunk."""
-    key = (model, integrator, chunks, every)
-    if key in _LAKE_PROGRAMS:
-        return _LAKE_PROGRAMS[key]
+    """The lake sweep of ``model`` as one program: members ``(state, extended topography)``,
+    vmapped; ``chunks * every`` fixed steps, ``(max |H - H0|, max |q|)`` kept after each chunk.
+    Not kept after the run (each configuration runs once in a study)."""
     method = get_integrator(integrator)
     K, n = model.neighbourhood.offsets, model.n
 
@@ -205,9 +201,7 @@ def _lake_program(model, integrator: str, chunks: int, every: int):
         nan = jnp.asarray(jnp.nan, zero.dtype)
         return (jnp.where(finite, drift, nan), jnp.where(finite, max_q, nan), min_h, finite, history)
 
-    program = jax.jit(jax.vmap(member, in_axes=(0, 0, None, None)))
-    _LAKE_PROGRAMS[key] = program
-    return program
+    return jax.jit(jax.vmap(member, in_axes=(0, 0, None, None)))
 
 
 def _particle_set(name: str, n: int, user_particles):
@@ -672,9 +666,11 @@ def _plots(report: Report, out: Path) -> list:
             continue
         key = max(mine, key=lambda k: float(np.nan_to_num(mine[k][1][-1], nan=np.inf)))
         steps, drift = mine[key]
-        ax.semilogy(steps, np.maximum(np.nan_to_num(drift, nan=1.0), ZERO_FLOOR),
-                    label=f"{name}: {key[5]}, {key[1]}, {key[2]}, {key[3]}, order {key[4]}")
-    ax.set_xlabel("step")
+        exact = bool(np.all(np.nan_to_num(drift, nan=1.0) == 0))
+        ax.loglog(steps, np.maximum(np.nan_to_num(drift, nan=1.0), ZERO_FLOOR),
+                  label=f"{name}: every lake exactly at rest" if exact else
+                  f"{name}: {key[5]}, {key[1]}, {key[2]}, {key[3]}, order {key[4]}")
+    ax.set_xlabel("step (non-finite states drawn at 1 m)")
     ax.set_ylabel("max |H - H0| so far [m]")
     ax.set_title(f"Each scheme's worst lake (exact zeros drawn at {ZERO_FLOOR:g})")
     ax.legend(fontsize=7)
