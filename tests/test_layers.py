@@ -31,11 +31,11 @@ LAYERS = (
     ("scenes",),  # scene values, built-in scenes, exact solutions, adversarial scenes, user files
     ("problem", "result", "api"),  # the interface: setup, simulate, run, Problem, Result
     ("studies",),  # calibration, budget, stability, accuracy-cost, demo, plotting, tables
-    ("cli", "cli_settings", "__main__", "__init__"),  # the command line and the package's public names
+    ("cli", "cli_settings", "cli_studies", "__main__", "__init__"),  # the command line and the public names
 )
 #: the modules whose functions may import jaxsph's own modules: the top layer, which loads the
 #: heavy modules (and JAX) only once a command or a name needs them
-LATE_IMPORTS = ("jaxsph.cli", "jaxsph.cli_settings", "jaxsph")
+LATE_IMPORTS = ("jaxsph.cli", "jaxsph.cli_settings", "jaxsph.cli_studies", "jaxsph")
 #: the longest a module may be (lines)
 MAX_LINES = 450
 

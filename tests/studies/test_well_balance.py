@@ -17,6 +17,7 @@ from conftest import FULL
 from jaxsph.cli import main
 from jaxsph.studies import well_balance as wbs
 from jaxsph.studies.well_balance import Plan, well_balance_study
+from jaxsph.studies.well_balance_runs import SHIFTS
 
 #: a hydrostatic reconstruction whose pair bed is the mean of the two beds, claiming what
 #: hydrostatic claims: wet lakes stay exact (both depths are H - Z* with one Z*), but on a dry
@@ -63,7 +64,7 @@ def test_lakes_are_exact_for_the_schemes_that_claim_it_and_not_for_naive():
     report = well_balance_study(["wb", "naive"], plan=LAKES_ONLY, progress=False)
     assert report.passed
     lake = [r for r in report.rows if r.property.startswith("lake")]
-    assert len(lake) == 2 * 3 * len(wbs.SHIFTS) * 2  # schemes x lakes x datums x (surface, discharge)
+    assert len(lake) == 2 * 3 * len(SHIFTS) * 2  # schemes x lakes x datums x (surface, discharge)
     wb = [r for r in lake if r.scheme == "wb"]
     assert all(r.judged and r.passed and r.value == 0.0 for r in wb)
     naive = [r for r in lake if r.scheme == "naive"]
