@@ -89,7 +89,10 @@ def plan_jobs(schemes, plan: Plan = DEFAULT, user_particles: ParticleSet | None 
     sets = plan.lake_sets + (("user",) if user_particles is not None else ())
     for scheme in schemes:
         orders = get_scheme(scheme).orders
-        jobs += [("lake", scheme, s, d, i, o) for s in sets for d, i, o in plan.lake_runs if o in orders]
+        for dtype, integrator, order, *only in plan.lake_runs:  # (dtype, integrator, order[, sets])
+            if order in orders:
+                jobs += [("lake", scheme, s, dtype, integrator, order) for s in sets
+                         if not only or s in only[0] or s == "user"]
         jobs += [("closed", scheme)] if plan.closed else []
         jobs += [("keep", scheme)] if plan.keep_sets else []
         jobs += [("accuracy", scheme, scene, n) for scene in plan.steady_scenes for n in plan.steady_sizes]

@@ -124,6 +124,14 @@ def provenance() -> str:
     ])
 
 
+def _runs_text(plan: Plan) -> str:
+    """The plan's lake runs as ``dtype/integrator/order`` (with the sets a run is limited to)."""
+    parts = []
+    for dtype, integrator, order, *only in plan.lake_runs:
+        parts.append(f"{dtype}/{integrator}/{order}" + (f" ({', '.join(only[0])} only)" if only else ""))
+    return ", ".join(parts)
+
+
 def markdown(report, command: str | None = None) -> str:
     """``report.md``: the summary table, the verdict, the criteria and the failures."""
     claims = "\n".join(f"- **{scheme_name(s)}**: {', '.join(sorted(get_scheme(s).claims)) or 'nothing'}"
@@ -137,7 +145,7 @@ def markdown(report, command: str | None = None) -> str:
             "## How it was measured\n\n"
             f"Lakes: N = {plan.lake_particles}, {plan.lake_steps} fixed steps at CFL {LAKE_CFL}, "
             f"particle sets {', '.join(plan.lake_sets)}, runs (dtype, integrator, order) "
-            f"{', '.join('/'.join(map(str, r)) for r in plan.lake_runs)}; 'eps' cells are the worst "
+            f"{_runs_text(plan)}; 'eps' cells are the worst "
             "max |H - H0| / (eps max H0) or max |q| / (eps max H0 sqrt(g max H0)) over every step, "
             "'exact' when 0. Judged: exactly 0 for a claimed lake; mass within "
             f"{MASS_TOL:.0e}; min h >= 0 with every state finite; moving steady states within "

@@ -51,7 +51,8 @@ class Plan:
     lake_particles: int = 50
     lake_sets: tuple = ("lattice", "jitter-30", "jitter-45")
     lake_steps: int = 10_000
-    #: (dtype, integrator, order) of the lake runs; order 2 only where the scheme has it
+    #: (dtype, integrator, order) of the lake runs, on every particle set, or (dtype, integrator,
+    #: order, sets) on those sets (and yours); order 2 only where the scheme has it
     lake_runs: tuple = (("float64", "euler", 1), ("float64", "ssprk2", 1), ("float64", "ssprk3", 1),
                         ("float32", "euler", 1), ("float64", "ssprk3", 2))
     closed: bool = True  # the mass, positivity and momentum runs
@@ -70,7 +71,8 @@ class Plan:
 
 DEFAULT = Plan()
 QUICK = Plan(lake_sets=("lattice", "jitter-30"), lake_steps=1000,
-             lake_runs=(("float64", "euler", 1), ("float32", "euler", 1), ("float64", "ssprk2", 2)),
+             lake_runs=(("float64", "euler", 1), ("float32", "euler", 1, ("lattice",)),
+                        ("float64", "ssprk2", 2, ("lattice",))),
              closed_particles=50, closed_time=3.0, keep_particles=50, keep_steps=1000,
              keep_sets=("jitter-30",), steady_sizes=(25, 50),
              steady_scenes=("bump-subcritical", "bump-transcritical"), unsteady_particles=50,
