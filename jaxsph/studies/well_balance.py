@@ -146,7 +146,9 @@ class Report:
         return not self.failures
 
     def failure_lines(self) -> list:
-        return [f"{r.scheme} fails '{r.claim}': {r.property}, {r.case}, {r.particles}, {r.dtype}, "
+        """One line per failure: the claim and the run, or the run a scheme could not make."""
+        return [f"{r.scheme} could not run {r.property} {r.case}: {r.detail}" if r.claim == "(runs)" else
+                f"{r.scheme} fails '{r.claim}': {r.property}, {r.case}, {r.particles}, {r.dtype}, "
                 f"{r.integrator}, order {r.order}, N = {r.n}: {r.detail}" for r in self.failures]
 
 

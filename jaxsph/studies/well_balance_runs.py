@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._errors import JaxsphError
 from .._user_files import is_file_spec
 from ..api import setup, simulate
 from ..model import Frozen, State
@@ -318,6 +319,19 @@ def accuracy_runs(scheme, scene_name: str, n: int) -> list:
                                                         np.asarray(result.h, np.float64))
 
 
+def _time_per_step(scheme, n: int, steps: int) -> float:
+    """Seconds per step of ``steps`` warm first-order Euler steps of ``bump-subcritical`` (best of
+    three; the states are not checked: a scheme that breaks down is timed all the same)."""
+    problem = setup("bump-subcritical", n, scheme=scheme)
+    jax.block_until_ready(problem.rollout(steps, check=False).state)
+    best = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(problem.rollout(steps, check=False).state)
+        best = min(best, time.perf_counter() - t0)
+    return best / steps
+
+
 def cost_runs(schemes, plan: Plan = DEFAULT) -> list:
     """Time per step (first order, Euler, ``bump-subcritical``, warm, best of three) at each of
     ``plan.cost_sizes``, and its ratio to :data:`BASELINE`'s."""
@@ -325,20 +339,16 @@ def cost_runs(schemes, plan: Plan = DEFAULT) -> list:
     for n in plan.cost_sizes:
         times = {}
         for scheme in (BASELINE,) + tuple(s for s in schemes if s != BASELINE):
-            problem = setup("bump-subcritical", n, scheme=scheme)
-            jax.block_until_ready(problem.rollout(plan.cost_steps).state)
-            best = math.inf
-            for _ in range(3):
-                t0 = time.perf_counter()
-                jax.block_until_ready(problem.rollout(plan.cost_steps).state)
-                best = min(best, time.perf_counter() - t0)
-            times[scheme_name(scheme)] = best / plan.cost_steps
+            try:
+                times[scheme_name(scheme)] = _time_per_step(scheme, n, plan.cost_steps)
+            except JaxsphError as error:  # a scheme of one's own that cannot run the case: said, not judged
+                rows.append(Row("cost", case="bump-subcritical", scheme=scheme_name(scheme), n=n,
+                                detail=f"not timed: {error}"))
         for name, seconds in times.items():
             rows.append(Row("cost", case="bump-subcritical", scheme=name, n=n, steps=plan.cost_steps,
                             value=seconds / times[BASELINE], unit=f"x {BASELINE}",
                             detail=f"{seconds * 1e6:.1f} us per step", seconds=seconds))
     return rows
-
 
 
 __all__ = ["COLUMNS", "DEFAULT", "QUICK", "Plan", "Row", "accuracy_runs", "closed_runs", "cost_runs",

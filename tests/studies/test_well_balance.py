@@ -85,6 +85,27 @@ def test_claims_decide_what_is_judged(tmp_path):
     assert not all(v == 0.0 for v in emerged)  # moved, or blew up (NaN): not at rest
 
 
+def test_a_scheme_that_raises_is_a_failed_run_not_a_crash(tmp_path):
+    path = tmp_path / "raises.py"
+    path.write_text(textwrap.dedent('''
+        from jaxsph.schemes import Scheme
+        from jaxsph.space.weights import KernelGradients
+
+        def tendency(fields, operator, g, flux, pairs=None):
+            raise ValueError("oops in my tendency")
+
+        mine = Scheme("mine", tendency, KernelGradients(), "raises")
+    '''))
+    plan = Plan(lake_sets=("lattice",), lake_steps=10, lake_runs=(("float64", "euler", 1),), closed=False,
+                keep_sets=(), steady_scenes=(), unsteady_scenes=(), cost_sizes=(100,), cost_steps=2)
+    report = well_balance_study([f"{path}:mine", "naive"], plan=plan, progress=False)
+    assert not report.passed
+    assert report.failure_lines() == ["mine could not run lake lattice float64 euler 1: refused: "
+                                      "scheme 'mine': tendency() failed: ValueError: oops in my tendency"]
+    cost = [r for r in report.rows if r.property == "cost" and r.scheme == "mine"]
+    assert len(cost) == 1 and cost[0].detail.startswith("not timed:") and not cost[0].judged
+
+
 def test_the_study_refuses_a_bad_selection(tmp_path):
     with pytest.raises(jaxsph.JaxsphError, match="no schemes given"):
         well_balance_study("", plan=LAKES_ONLY, progress=False)
