@@ -158,7 +158,8 @@ def well_balance_study(schemes=None, quick: bool = False, plan: Plan | None = No
     """Measure every property of the module docstring for ``schemes`` (names, ``FILE.py:NAME``
     or :class:`~jaxsph.schemes.Scheme` values; default: the built-in ones) and judge each scheme
     by its own claims. ``quick=True`` (or ``plan=QUICK``) is the small version; ``particles``
-    adds a particle set of your own on the lakes' domain ``(0, 25)``. ``workers > 1`` runs the
+    adds a particle set of your own on the lakes' domain ``(0, 25)`` (the lakes on the other sets
+    then take its particle count). ``workers > 1`` runs the
     jobs in that many processes where every scheme is a name or a file (the cost runs stay in
     this process, alone). ``out``: write the files (:func:`write_report`) there.
     """

@@ -10,11 +10,13 @@ from __future__ import annotations
 import csv
 import textwrap
 
+import numpy as np
 import pytest
 
 import jaxsph
 from conftest import FULL
 from jaxsph.cli import main
+from jaxsph.cli_studies import _particles_file
 from jaxsph.studies import well_balance as wbs
 from jaxsph.studies.well_balance import Plan, well_balance_study
 from jaxsph.studies.well_balance_runs import SHIFTS
@@ -104,6 +106,18 @@ def test_a_scheme_that_raises_is_a_failed_run_not_a_crash(tmp_path):
                                       "scheme 'mine': tendency() failed: ValueError: oops in my tendency"]
     cost = [r for r in report.rows if r.property == "cost" and r.scheme == "mine"]
     assert len(cost) == 1 and cost[0].detail.startswith("not timed:") and not cost[0].judged
+
+
+def test_lakes_also_run_on_your_own_particles(tmp_path):
+    particles = jaxsph.jittered(40, (0.0, 25.0), 0.2, seed=3)
+    report = well_balance_study(["hydrostatic"], plan=LAKES_ONLY, particles=particles, progress=False)
+    mine = [r for r in report.rows if r.particles == "user"]
+    assert len(mine) == 3 * len(SHIFTS) * 2 and all(r.n == 40 for r in mine)
+    assert report.passed and all(r.judged and r.value == 0.0 for r in mine)
+    # the command line reads the same positions from a text file
+    path = tmp_path / "x.txt"
+    path.write_text("\n".join(repr(float(v)) for v in particles.x))
+    assert np.array_equal(_particles_file(str(path)).x, particles.x)
 
 
 def test_the_study_refuses_a_bad_selection(tmp_path):
