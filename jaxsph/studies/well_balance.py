@@ -7,7 +7,8 @@ values and ``path/file.py:NAME`` schemes alike and measures, in compiled loops:
   crest) and ``lake-step`` (a discontinuous bed), each also with the bed shifted by 1, 5 and
   100 m (the datum), on the lattice, on 30 % and 45 % jittered particles and on a particle set
   you pass; by default in float64 with Euler, SSP-RK2 and SSP-RK3 at first order and SSP-RK3 at
-  second order (where the scheme supports it), and in float32 with Euler (``Plan.lake_runs``
+  second order (where the scheme supports it; on the lattice, the 45 % set and yours), and in
+  float32 with Euler (``Plan.lake_runs``
   chooses). One program per (scheme, particle set, dtype, integrator, order)
   advances the twelve lakes as one ``vmap`` for a fixed number of steps with the fixed step
   ``dt = CFL / max_i rate_i`` of the start, and keeps, over every step, ``max_i |H_i - H_i(0)|``

@@ -55,7 +55,7 @@ class Plan:
     #: (dtype, integrator, order) of the lake runs, on every particle set, or (dtype, integrator,
     #: order, sets) on those sets (and yours); order 2 only where the scheme has it
     lake_runs: tuple = (("float64", "euler", 1), ("float64", "ssprk2", 1), ("float64", "ssprk3", 1),
-                        ("float32", "euler", 1), ("float64", "ssprk3", 2))
+                        ("float32", "euler", 1), ("float64", "ssprk3", 2, ("lattice", "jitter-45", "user")))
     closed: bool = True  # the mass, positivity and momentum runs
     closed_particles: int = 200
     closed_time: float = 20.0
