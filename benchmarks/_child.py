@@ -52,12 +52,9 @@ def provenance(script: str, argv) -> list[str]:
 
     import jaxsph
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as file:
-            cpu = next((line.split(":", 1)[1].strip() for line in file if line.startswith("model name")), cpu)
-    except OSError:
-        pass
+    from jaxsph.studies.tables import cpu_model
+
+    cpu = cpu_model()
     package = os.path.dirname(os.path.abspath(jaxsph.__file__))
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,

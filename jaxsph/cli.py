@@ -332,6 +332,7 @@ def _main(argv, saved: dict) -> int:
             settings(saved)
             from .cli_studies import study
 
+            args.argv = list(sys.argv[1:] if argv is None else argv)  # the report says how it was made
             return study(args)
         else:
             if args.particles < 20:

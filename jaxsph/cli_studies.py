@@ -7,7 +7,7 @@ JAX); the parser of their options is in :mod:`jaxsph.cli`.
 from __future__ import annotations
 
 import os
-import sys
+import shlex
 from pathlib import Path
 
 from ._errors import JaxsphError
@@ -81,7 +81,7 @@ def _well_balance(args) -> int:
     particles = None if args.particles is None else _particles_file(args.particles)
     report = well_balance_study(args.schemes, quick=args.quick, particles=particles,
                                 workers=args.workers, progress=not args.quiet)
-    command = "jaxsph " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["study"] else None
+    command = shlex.join(["jaxsph", *args.argv])
     print(markdown(report, command))
     if args.out is not None:
         for path in write_report(report, args.out, command):

@@ -8,6 +8,7 @@ empty cell), and Markdown or aligned plain-text tables for the terminal and the 
 from __future__ import annotations
 
 import csv
+import platform
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +49,18 @@ def plain_table(rows, columns) -> str:
              "  ".join("-" * w for w in widths)]
     lines += ["  ".join(c.ljust(w) for c, w in zip(cell, widths)) for cell in cells]
     return "\n".join(lines)
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), else what :mod:`platform` says: the machine in
+    the header of a generated table."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as file:
+            cpu = next((line.split(":", 1)[1].strip() for line in file if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return cpu
 
 
 def observed_order(sizes, errors) -> float:

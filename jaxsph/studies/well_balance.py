@@ -60,6 +60,7 @@ from .._progress import Progress
 from ..schemes import SCHEMES, get_scheme
 from ..space.particles import ParticleSet
 from ._workers import process_pool
+from .stability import _selection
 from .well_balance_report import markdown, summary_table, write_report
 from .well_balance_runs import (DEFAULT, QUICK, Plan, Row, accuracy_runs, closed_runs, cost_runs, keep_runs,
                                 lake_runs, scheme_name)
@@ -70,14 +71,8 @@ from .well_balance_runs import (DEFAULT, QUICK, Plan, Row, accuracy_runs, closed
 def _selected(schemes) -> tuple:
     """The study's schemes: names, ``path/file.py:NAME`` or scheme values (default: every
     built-in scheme); each checked (a file loaded) before anything runs."""
-    if schemes is None:
-        return tuple(SCHEMES)
-    if isinstance(schemes, str):
-        schemes = [s.strip() for s in schemes.split(",") if s.strip()]
-    schemes = tuple(schemes)
-    if not schemes:
-        raise JaxsphError(f"no schemes given; choose from: {', '.join(SCHEMES)} or FILE.py:NAME")
-    names = [scheme_name(s) for s in schemes]  # loads files, refuses unknown names
+    schemes = _selection(schemes, tuple(SCHEMES), "schemes", scheme_name)  # loads files, refuses unknown names
+    names = [scheme_name(s) for s in schemes]
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
         raise JaxsphError(f"the schemes must have distinct names; given twice: {', '.join(repeated)}")

@@ -22,12 +22,8 @@ from .well_balance_runs import BASELINE, COLUMNS, KEEP_TOL, LAKE_CFL, MASS_TOL, 
 # -- the report --------------------------------------------------------------------------------
 
 
-def _base(case: str) -> str:
-    return case.split(" +")[0]
-
-
-#: the summary's lines: (label, rows it takes, what the cell shows)
 def _summary_lines(plan: Plan) -> list:
+    """The summary's lines: ``(label, which rows it takes, what the cell shows)``."""
     lake = ("lake surface", "lake discharge")
     lines = [
         ("lake at rest, wet (immersed, step)", lambda r: r.property in lake and r.case in ("lake-immersed", "lake-step"), "eps"),
@@ -107,19 +103,13 @@ def summary_table(report) -> str:
 
 def provenance() -> str:
     """Where the numbers come from: date, CPU, cores, load, versions (a Markdown list)."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as file:
-            cpu = next((line.split(":", 1)[1].strip() for line in file if line.startswith("model name")), cpu)
-    except OSError:
-        pass
     try:
         version = metadata.version("jaxsph")
     except metadata.PackageNotFoundError:
         version = "not installed"
     return "\n".join([
         f"- date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
-        f"- machine: {cpu}, {os.cpu_count()} cores, load {' / '.join(f'{v:.2f}' for v in os.getloadavg())} (1/5/15 min) at the end",
+        f"- machine: {tables.cpu_model()}, {os.cpu_count()} cores, load {' / '.join(f'{v:.2f}' for v in os.getloadavg())} (1/5/15 min) at the end",
         f"- python {platform.python_version()}, jax {jax.__version__}, jaxsph {version}",
     ])
 

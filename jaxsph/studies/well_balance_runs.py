@@ -159,7 +159,7 @@ def _lake_program(model, integrator: str, chunks: int, every: int):
     return jax.jit(jax.vmap(member, in_axes=(0, 0, None, None)))
 
 
-def _particle_set(name: str, n: int, user_particles):
+def _particle_set(name: str, user_particles):
     """``(label, jitter, particles or None)`` of one of the study's particle sets."""
     if name == "user":
         return "user", 0.0, user_particles
@@ -173,7 +173,7 @@ def lake_runs(scheme, particles: str, dtype: str, integrator: str, order: int, p
     start = time.perf_counter()
     value = get_scheme(scheme)
     name = scheme_name(scheme)
-    label, jitter, given = _particle_set(particles, plan.lake_particles, user_particles)
+    label, jitter, given = _particle_set(particles, user_particles)
     problem = setup("lake-immersed", plan.lake_particles, scheme=scheme, jitter=jitter, seed=1,
                     dtype=dtype, order=order, particles=given)
     model, x = problem.model, problem.x

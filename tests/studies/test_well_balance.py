@@ -157,6 +157,7 @@ def test_cli_quick_study_of_the_acceptance(tmp_path, capsys):
     for name in ("report.md", "runs.csv", "lake-deviation.png", "convergence.png", "profiles.png"):
         assert (out / name).stat().st_size > 0
     report = (out / "report.md").read_text()
+    assert f"- command: `jaxsph study well-balance --quick --schemes wb,hydrostatic,naive --out {out} --quiet`" in report
     lines = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
              for line in report.splitlines() if line.startswith("| ") and "---" not in line}
     assert lines["property"] == ["wb", "hydrostatic", "naive"]
